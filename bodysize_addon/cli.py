@@ -1,7 +1,11 @@
-"""Command line: ``python -m bodysize_addon <command> ...``.
+"""Command line: ``python -m bodysize_addon <command> ...``; the argparse wiring of every command.
 
-Each command lives in the module that does the work; that module exposes
-``register_cli(subparsers)`` which adds its sub-parser and sets ``func``.
+Run-time commands (``predict``, ``generate``, ``measure``, ``train``, and
+``regions`` / ``joints`` / ``rig`` without ``--build``) run here on the core.
+Build commands (``population``, ``template``, ``landmarks``,
+``measurement-models``, ``evaluate``, ``bench`` and the ``--build`` forms)
+are imported only when run, from the ``bodysize_build`` package of a source
+checkout (it is not part of the extension); each exposes ``run_cli(args)``.
 Bad input is reported as one line on stderr with exit status 2.
 """
 
@@ -9,24 +13,305 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import sys
+from pathlib import Path
 
 from .errors import BodysizeError
+from .keys import KEYS, SEXES
 
-# Modules (relative to this package) that contribute sub-commands, in help order.
-COMMAND_MODULES = [
-    ".template",
-    ".measure",
-    ".population",
-    ".recovery",
-    ".regions",
-    ".train",
-    ".generate",
-    ".evaluate",
-    ".bench",
-    ".joints",
-    ".rig",
-]
+BUILD_PACKAGE = "bodysize_build"
+
+
+def build_module(name: str):
+    """The module ``bodysize_build.<name>``, imported now; a one-line error when the package is absent."""
+    full = f"{BUILD_PACKAGE}.{name}"
+    try:
+        return importlib.import_module(full)
+    except ModuleNotFoundError as exc:
+        if exc.name not in (BUILD_PACKAGE, full):
+            raise
+        raise BodysizeError(f"this command needs the {BUILD_PACKAGE} package of a source checkout "
+                            "(build tools are not part of the extension)") from None
+
+
+def _build(name: str):
+    """Handler that runs ``bodysize_build.<name>.run_cli(args)``."""
+    return lambda args: build_module(name).run_cli(args)
+
+
+# ---------------------------------------------------------------------- run-time commands
+
+
+def _cmd_measure(args) -> int:
+    from .keys import KIND
+    from .measure import measure
+    from .meshio import read_mesh
+
+    values = measure(read_mesh(args.body))
+    if args.json:
+        print(json.dumps({k: round(val, 1) for k, val in values.items()}))
+    else:
+        for k, val in values.items():
+            print(f"{k:18s} {KIND[k]:8s} {val:8.1f} mm")
+    sys.stdout.flush()
+    return 0
+
+
+def _cmd_predict(args) -> int:
+    from .recovery import format_table, load_measurement_model, parse_settings
+
+    given = parse_settings(args.set)
+    model = load_measurement_model(args.sex, args.measurement_model)
+    pred = model.predict(given, method=args.method)
+    pl = pred.plausibility
+    if pl.label != "typical":
+        print(f"warning: {pl.label} combination of measurements (p = {pl.p:.3g}, d2 = {pl.d2:.1f} "
+              f"on {pl.dof}); predictions extrapolate the training population", file=sys.stderr)
+    if args.json:
+        print(json.dumps(pred.to_json(), indent=None))
+    else:
+        print(format_table(pred))
+    return 0
+
+
+def _cmd_generate(args) -> int:
+    from .generate import Generator, read_measurement_set
+    from .keys import check_values
+    from .meshio import write_mesh
+    from .recovery import parse_settings
+
+    given = {}
+    if args.measurements:
+        given, file_sex = read_measurement_set(args.measurements)
+        if file_sex is not None and file_sex != args.sex:
+            raise BodysizeError(f"{args.measurements}: the file is for sex {file_sex!r}, but --sex {args.sex} was given")
+    settings = parse_settings(args.set)
+    given = check_values({**given, **settings})
+    out = Path(args.out)
+    if out.suffix.lower() not in (".obj", ".ply"):
+        raise BodysizeError(f"--out {out}: expected a .obj or .ply file name")
+    gen = Generator(args.sex, args.model, args.measurement_model, args.method)
+    body = gen.generate(given, refine=not args.no_refine)
+    for w in body.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    report = body.report()
+    # Write the report first to a temp name so a failure leaves neither file behind.
+    if args.report:
+        rpath = Path(args.report)
+        rpath.parent.mkdir(parents=True, exist_ok=True)
+        tmp = rpath.with_name(f".{rpath.name}.tmp")
+        tmp.write_text(json.dumps(report, indent=1), encoding="utf-8")
+    try:
+        write_mesh(out, body.vertices)
+    except BaseException:
+        if args.report:
+            tmp.unlink(missing_ok=True)
+        raise
+    if args.report:
+        tmp.replace(rpath)
+    errs = [abs(body.measured[k] - body.targets[k]) for k in KEYS if body.source[k] == "input"]
+    msg = f"wrote {out}"
+    if errs:
+        msg += f"; given measurements hit within {max(errs):.2f} mm (max)"
+    msg += f"; {report['timings_ms']['total']:.0f} ms"
+    print(msg, file=sys.stderr)
+    return 0
+
+
+def _cmd_train(args) -> int:
+    from .training import train
+
+    def progress(msg):
+        print(msg, file=sys.stderr, flush=True)
+
+    model = train(args.sex, args.population, args.measurements_csv, seed=args.seed, progress=progress)
+    path = model.save(args.out)
+    size = path.stat().st_size / 1e6
+    print(f"wrote {path} ({size:.1f} MB)", file=sys.stderr)
+    return 0
+
+
+def _cmd_regions(args) -> int:
+    from .regions import load_regions, triangle_membership
+    from .template import load_template
+
+    path = Path(args.file)
+    if args.build:
+        build_module("regions").write_regions(path, rings=args.rings)
+        print(f"wrote {path}")
+    r = load_regions.__wrapped__(path)
+    tm = triangle_membership(load_template(), r)
+    print(f"{'region':<12} {'vertices':>8} {'core':>6} {'triangles':>9}")
+    for k, name in enumerate(r.names):
+        print(f"{name:<12} {r.membership[:, k].sum():>8} {(r.label == k).sum():>6} {tm[:, k].sum():>9}")
+    print(f"\n{'band':<26} {'vertices':>8}")
+    for a, b in r.adjacent:
+        print(f"{a + ' / ' + b:<26} {len(r.band(a, b)):>8}")
+    n_band = int((r.membership.sum(axis=1) == 2).sum())
+    print(f"\n{len(r.label)} vertices, {n_band} in bands")
+    return 0
+
+
+def _cmd_joints(args) -> int:
+    if args.build:
+        return build_module("joints").run_cli(args)
+    from .assets import REGRESSOR_FILE
+    from .joints import load_regressor
+
+    reg = load_regressor()
+    print(f"{REGRESSOR_FILE}: {len(reg.names)} points, K={reg.indices.shape[1]}")
+    return 0
+
+
+def _cmd_rig(args) -> int:
+    if args.build:
+        return build_module("rig").run_cli(args)
+    from .rig import RIG_NAMES, load_rig
+
+    for name in RIG_NAMES:
+        rig = load_rig(name)
+        print(f"{name}: {len(rig.names)} bones, {len(rig.weight_value)} skin weights")
+    return 0
+
+
+# ---------------------------------------------------------------------- parser
+
+
+def _add_template(sub) -> None:
+    from .assets import TEMPLATE_FILE
+
+    p = sub.add_parser("template", help="rebuild assets/template.npz from the MakeHuman data (needs anny)")
+    p.add_argument("--out", default=str(TEMPLATE_FILE), help="output npz (default: %(default)s)")
+    p.set_defaults(func=_build("template"))
+
+
+def _add_landmarks(sub) -> None:
+    from .assets import LANDMARKS_FILE
+
+    p = sub.add_parser("landmarks", help="rebuild assets/landmarks.json from the MakeHuman data (needs anny)")
+    p.add_argument("--out", default=str(LANDMARKS_FILE), help="output JSON (default: %(default)s)")
+    p.set_defaults(func=_build("landmarks"))
+
+
+def _add_measure(sub) -> None:
+    p = sub.add_parser("measure", help="print the 26 body measurements (mm) of an OBJ/PLY body")
+    p.add_argument("body", help="body mesh in the template topology (.obj or .ply, metres, Z up)")
+    p.add_argument("--json", action="store_true", help="print one JSON object {key: mm}")
+    p.set_defaults(func=_cmd_measure)
+
+
+def _add_population(sub) -> None:
+    p = sub.add_parser(
+        "population",
+        help="synthesise a random training population of one sex (npz)",
+        description="Synthesise N distinct adult bodies in the template topology from "
+                    "MakeHuman's macro and local targets; deterministic for a seed.",
+    )
+    p.add_argument("--sex", required=True, help="female or male")
+    p.add_argument("--n", type=int, required=True, help="number of bodies")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--out", required=True, help="output .npz file")
+    p.set_defaults(func=_build("population"))
+
+
+def _add_recovery(sub) -> None:
+    from .recovery import METHODS
+
+    p = sub.add_parser(
+        "predict", help="predict missing measurements from the given ones",
+        description="Predict all 26 measurements (mm) from any subset, with an SD per value.")
+    p.add_argument("--sex", required=True, choices=SEXES)
+    p.add_argument("--set", action="append", metavar="KEY=MM", default=[],
+                   help="a given measurement in millimetres (repeatable)")
+    p.add_argument("--method", choices=METHODS, default="gaussian")
+    p.add_argument("--measurement-model", default="ansur", metavar="ansur|population|PATH",
+                   help="statistics to predict from (default: ansur)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_predict)
+
+    b = sub.add_parser(
+        "measurement-models", help="rebuild assets/measurement_model_{female,male}.npz from ANSUR II",
+        description="Fit the ANSUR II measurement models on all survey rows and write them.")
+    b.add_argument("--data-dir", type=Path, default=None, help="folder of the ANSUR II CSVs")
+    b.add_argument("--out-dir", type=Path, default=None, help="output folder (default: assets/)")
+    b.set_defaults(func=_build("measurement_models"))
+
+
+def _add_regions(sub) -> None:
+    from .assets import REGIONS_FILE
+    from .regions import BAND_RINGS
+
+    p = sub.add_parser("regions", help="show (or --build) the 16 body regions in assets/regions.npz")
+    p.add_argument("--build", action="store_true", help="rebuild the file from the template (needs anny)")
+    p.add_argument("--file", default=str(REGIONS_FILE), help="regions npz (default: %(default)s)")
+    p.add_argument("--rings", type=int, default=BAND_RINGS, help="band rings on each side of a cut (with --build)")
+    p.set_defaults(func=_cmd_regions)
+
+
+def _add_train(sub) -> None:
+    p = sub.add_parser("train", help="train a shape model of one sex from a population file")
+    p.add_argument("--sex", required=True, choices=("female", "male"))
+    p.add_argument("--population", required=True, help="population npz from the 'population' command")
+    p.add_argument("--measurements-csv", help="ANSUR II-style CSV for the embedded measurement model")
+    p.add_argument("--seed", type=int, default=0, help="train/test split seed (default 0)")
+    p.add_argument("--out", required=True, help="output model npz")
+    p.set_defaults(func=_cmd_train)
+
+
+def _add_generate(sub) -> None:
+    p = sub.add_parser("generate", help="make a body (OBJ/PLY) from a few measurements")
+    p.add_argument("--sex", required=True, choices=("female", "male"))
+    p.add_argument("--set", action="append", metavar="KEY=MM", default=[], help="a given measurement (mm), repeatable")
+    p.add_argument("--measurements", metavar="FILE.json", help="given measurements as JSON {key: mm}")
+    p.add_argument("--no-refine", action="store_true", help="skip the trust-region refinement")
+    p.add_argument("--model", help="shape model npz (default: assets/models/SEX.npz)")
+    p.add_argument("--measurement-model", default="ansur", metavar="ansur|population|PATH")
+    p.add_argument("--method", default="gaussian", choices=("gaussian", "algorithm2", "linear"))
+    p.add_argument("--out", required=True, help="output mesh (.obj or .ply)")
+    p.add_argument("--report", help="write a JSON report (targets, sources, measured values, timings)")
+    p.set_defaults(func=_cmd_generate)
+
+
+def _add_evaluate(sub) -> None:
+    docs = Path(__file__).resolve().parent.parent / "docs"
+    p = sub.add_parser("evaluate", help="write docs/results.md: Tables 1-2 and Figure 4 on held-out bodies")
+    p.add_argument("--quick", action="store_true", help="small smoke run (fewer bodies and trials)")
+    p.add_argument("--sex", action="append", choices=SEXES, help="only this sex (repeatable)")
+    p.add_argument("--out-dir", default=str(docs))
+    p.set_defaults(func=_build("evaluate"))
+
+
+def _add_bench(sub) -> None:
+    p = sub.add_parser("bench", help="print median timings into docs/performance.md")
+    p.add_argument("--repeats", type=int, default=15)
+    p.add_argument("--no-train", action="store_true", help="skip timing the training")
+    p.set_defaults(func=_build("bench"))
+
+
+def _add_joints(sub) -> None:
+    from .assets import REGRESSOR_FILE
+    from .joints import K_NEAREST
+
+    p = sub.add_parser("joints", help="build or inspect the joint regressor (assets/joint_regressor.npz)")
+    p.add_argument("--build", action="store_true", help="fit on build/population_{female,male}.npz")
+    p.add_argument("--population-dir", default="build")
+    p.add_argument("--k", type=int, default=K_NEAREST, help="vertices per joint")
+    p.add_argument("--out", default=str(REGRESSOR_FILE))
+    p.add_argument("--report", default=None, help="write held-out errors (JSON)")
+    p.add_argument("--markdown", default=None, help="write held-out errors as a Markdown table")
+    p.set_defaults(func=_cmd_joints)
+
+
+def _add_rig(sub) -> None:
+    p = sub.add_parser("rig", help="build or inspect the rig assets (assets/rig_*.npz)")
+    p.add_argument("--build", action="store_true", help="convert MakeHuman's rigs (needs anny and the joint regressor)")
+    p.set_defaults(func=_cmd_rig)
+
+
+# Sub-commands in help order.
+COMMANDS = [_add_template, _add_measure, _add_population, _add_recovery, _add_regions, _add_train,
+            _add_generate, _add_evaluate, _add_bench, _add_joints, _add_rig, _add_landmarks]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -35,8 +320,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Personalised human bodies from body measurements (block optimization method).",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        importlib.import_module(name, __package__).register_cli(sub)
+    for add in COMMANDS:
+        add(sub)
     return parser
 
 

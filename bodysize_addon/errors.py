@@ -9,3 +9,7 @@ prints that line and exits with status 2; Blender operators report it.
 
 class BodysizeError(ValueError):
     """Bad input: a one-line message that names the problem."""
+
+
+class Cancelled(BodysizeError):
+    """A long operation (training) stopped because its ``cancel`` callback said so."""

@@ -16,7 +16,6 @@ model, the measurement model, the decoder's factorisations) so that each
 from __future__ import annotations
 
 import json
-import sys
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -104,7 +103,7 @@ class Generator:
     def __init__(self, sex: str, shape_model=None, measurement_model="ansur", method: str = "gaussian"):
         from .recovery import load_measurement_model
         from .shape_model import ShapeModel
-        from .train import default_model_path
+        from .assets import default_model_path
 
         self.sex = check_sex(sex)
         if shape_model is None or isinstance(shape_model, (str, Path)):
@@ -206,59 +205,3 @@ def read_measurement_set(path) -> tuple[dict, str | None]:
             v = v.get("value")
         out[k] = v
     return out, sex
-
-
-def _cmd_generate(args) -> int:
-    from .meshio import write_mesh
-    from .recovery import parse_settings
-
-    given = {}
-    if args.measurements:
-        given, file_sex = read_measurement_set(args.measurements)
-        if file_sex is not None and file_sex != args.sex:
-            raise BodysizeError(f"{args.measurements}: the file is for sex {file_sex!r}, but --sex {args.sex} was given")
-    settings = parse_settings(args.set)
-    given = check_values({**given, **settings})
-    out = Path(args.out)
-    if out.suffix.lower() not in (".obj", ".ply"):
-        raise BodysizeError(f"--out {out}: expected a .obj or .ply file name")
-    gen = Generator(args.sex, args.model, args.measurement_model, args.method)
-    body = gen.generate(given, refine=not args.no_refine)
-    for w in body.warnings:
-        print(f"warning: {w}", file=sys.stderr)
-    report = body.report()
-    # Write the report first to a temp name so a failure leaves neither file behind.
-    if args.report:
-        rpath = Path(args.report)
-        rpath.parent.mkdir(parents=True, exist_ok=True)
-        tmp = rpath.with_name(f".{rpath.name}.tmp")
-        tmp.write_text(json.dumps(report, indent=1), encoding="utf-8")
-    try:
-        write_mesh(out, body.vertices)
-    except BaseException:
-        if args.report:
-            tmp.unlink(missing_ok=True)
-        raise
-    if args.report:
-        tmp.replace(rpath)
-    errs = [abs(body.measured[k] - body.targets[k]) for k in KEYS if body.source[k] == "input"]
-    msg = f"wrote {out}"
-    if errs:
-        msg += f"; given measurements hit within {max(errs):.2f} mm (max)"
-    msg += f"; {report['timings_ms']['total']:.0f} ms"
-    print(msg, file=sys.stderr)
-    return 0
-
-
-def register_cli(sub) -> None:
-    p = sub.add_parser("generate", help="make a body (OBJ/PLY) from a few measurements")
-    p.add_argument("--sex", required=True, choices=("female", "male"))
-    p.add_argument("--set", action="append", metavar="KEY=MM", default=[], help="a given measurement (mm), repeatable")
-    p.add_argument("--measurements", metavar="FILE.json", help="given measurements as JSON {key: mm}")
-    p.add_argument("--no-refine", action="store_true", help="skip the trust-region refinement")
-    p.add_argument("--model", help="shape model npz (default: assets/models/SEX.npz)")
-    p.add_argument("--measurement-model", default="ansur", metavar="ansur|population|PATH")
-    p.add_argument("--method", default="gaussian", choices=("gaussian", "algorithm2", "linear"))
-    p.add_argument("--out", required=True, help="output mesh (.obj or .ply)")
-    p.add_argument("--report", help="write a JSON report (targets, sources, measured values, timings)")
-    p.set_defaults(func=_cmd_generate)

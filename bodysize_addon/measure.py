@@ -524,25 +524,3 @@ def measure_with_contours(vertices) -> tuple[dict[str, float], dict[str, Contour
     values = {k: g.evaluate(v) for k, g in gauges.items()}
     contours = {k: Contour(k, g.closed, g.polylines(v)) for k, g in gauges.items()}
     return values, contours
-
-
-def register_cli(sub) -> None:
-    """``measure BODY [--json]``: print the 26 measurements of a body file (mm)."""
-    p = sub.add_parser("measure", help="print the 26 body measurements (mm) of an OBJ/PLY body")
-    p.add_argument("body", help="body mesh in the template topology (.obj or .ply, metres, Z up)")
-    p.add_argument("--json", action="store_true", help="print one JSON object {key: mm}")
-    p.set_defaults(func=_cli)
-
-
-def _cli(args) -> int:
-    from .keys import KIND
-    from .meshio import read_mesh
-
-    values = measure(read_mesh(args.body))
-    if args.json:
-        print(json.dumps({k: round(val, 1) for k, val in values.items()}))
-    else:
-        for k, val in values.items():
-            print(f"{k:18s} {KIND[k]:8s} {val:8.1f} mm")
-    sys.stdout.flush()
-    return 0

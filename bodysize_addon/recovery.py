@@ -3,7 +3,7 @@
 A :class:`MeasurementModel` holds the mean and covariance of the 26
 measurements (millimetres, ``keys.KEYS`` order) of a training population:
 the ANSUR II survey (``assets/measurement_model_{sex}.npz``, built by
-:func:`build_ansur_models`) or the synthetic bodies of the shape model
+``bodysize_build.measurement_models``) or the synthetic bodies of the shape model
 (embedded in ``assets/models/{sex}.npz`` under the prefix ``mm_``).
 
 From any subset of given measurements it predicts the others by one of:
@@ -23,7 +23,7 @@ From any subset of given measurements it predicts the others by one of:
 
 Every predictor is affine in the given values, so each (given subset, method)
 is solved once, cached, and applied to one person (:meth:`predict`) or to a
-matrix of people (:meth:`predict_rows`, used for evaluation).
+matrix of people (:meth:`predict_rows`, used by ``bodysize_build.recovery_eval``).
 
 Plausibility of the given values is the Mahalanobis distance d^2 of x_g under
 N(mu_g, S_gg), with its chi-square p-value on |g| degrees of freedom:
@@ -45,9 +45,9 @@ import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.stats import chi2
 
+from .assets import load_npz, measurement_model_path
 from .errors import BodysizeError
 from .keys import INDEX, KEYS, RANGES, SEXES, check_sex, check_values
-from .template import ASSETS
 
 FORMAT_VERSION = 1
 METHODS = ("gaussian", "algorithm2", "linear")
@@ -232,19 +232,10 @@ class MeasurementModel:
         embedded under ``mm_`` (a shape-model file).
         """
         path = Path(path)
-        if not path.is_file():
-            raise BodysizeError(f"measurement model file not found: {path}")
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                if prefix is None:
-                    prefix = "mm_" if ("format_version" not in npz.files
-                                       and "mm_format_version" in npz.files) else ""
-                return cls.from_arrays(npz, prefix=prefix, name=str(path))
-        except BodysizeError:
-            raise
-        except Exception as exc:  # any failure to parse the file means it is corrupt
-            raise BodysizeError(f"{path}: not a readable measurement model file "
-                                f"({type(exc).__name__}: {exc})") from None
+        npz = load_npz(path, "measurement model file")
+        if prefix is None:
+            prefix = "mm_" if ("format_version" not in npz and "mm_format_version" in npz) else ""
+        return cls.from_arrays(npz, prefix=prefix, name=str(path))
 
     # --------------------------------------------------------------- predictors
     def _given_indices(self, given_keys) -> np.ndarray:
@@ -388,7 +379,7 @@ class MeasurementModel:
 # ------------------------------------------------------------------- loading
 def ansur_model_path(sex: str) -> Path:
     """Path of the committed ANSUR II measurement model for ``sex``."""
-    return ASSETS / f"measurement_model_{check_sex(sex)}.npz"
+    return measurement_model_path(sex, "ansur")
 
 
 def load_measurement_model(sex: str, source: str | Path = "ansur") -> MeasurementModel:
@@ -406,78 +397,14 @@ def load_measurement_model(sex: str, source: str | Path = "ansur") -> Measuremen
                                 f"(rebuild with `python -m bodysize_addon measurement-models`)")
         return MeasurementModel.load(path, prefix="")
     if source == "population":
-        path = ASSETS / "models" / f"{sex}.npz"
+        path = measurement_model_path(sex, "population")
         if not path.is_file():
             raise BodysizeError(f"shape model {path} not found: run `make model` to train it")
         return MeasurementModel.load(path, prefix="mm_")
     return MeasurementModel.load(Path(source))
 
 
-def build_ansur_models(data_dir: str | Path | None = None,
-                       out_dir: str | Path | None = None) -> dict[str, Path]:
-    """Fit both sexes' models on all ANSUR II rows and save them; returns {sex: path}."""
-    from .ansur import ansur_path, read_ansur
-
-    out_dir = Path(out_dir) if out_dir is not None else ASSETS
-    written = {}
-    for sex in SEXES:
-        rows = read_ansur(sex, data_dir)
-        label = f"ANSUR II 2012 {sex}, all {rows.shape[0]} subjects ({ansur_path(sex, data_dir).name})"
-        written[sex] = MeasurementModel.fit(rows, label).save(out_dir / f"measurement_model_{sex}.npz")
-    return written
-
-
-# ---------------------------------------------------------------- evaluation
-def evaluate_recovery(train, test, n_given=(1, 2, 4, 6, 10), trials: int = 100,
-                      seed: int = 0, methods=METHODS) -> dict[tuple[str, int], float]:
-    """Mean absolute error (mm) of the non-given measurements on ``test`` rows.
-
-    The model is fitted on ``train`` ((n, 26) mm); for each k in ``n_given``,
-    ``trials`` random subsets of k keys (numpy seed ``seed``, the same subsets
-    for every method) are given and the rest predicted for every test row.
-    Returns {(method, k): MAE}, including method "mean" (predict the mean).
-    """
-    test = np.asarray(test, dtype=np.float64)
-    model = MeasurementModel.fit(train)
-    rng = np.random.default_rng(seed)
-    sums: dict[tuple[str, int], float] = {}
-    for k in n_given:
-        for _ in range(trials):
-            g = np.sort(rng.choice(N_KEYS, size=k, replace=False))
-            m = np.setdiff1d(np.arange(N_KEYS), g)
-            given_keys = [KEYS[i] for i in g]
-            err = {"mean": np.abs(model.mean[m] - test[:, m]).mean()}
-            for method in methods:
-                pred = model.predict_rows(given_keys, test[:, g], method)
-                err[method] = np.abs(pred[:, m] - test[:, m]).mean()
-            for name, e in err.items():
-                sums[(name, k)] = sums.get((name, k), 0.0) + float(e)
-    return {key: total / trials for key, total in sums.items()}
-
-
-def recovery_report(data_dir: str | Path | None = None, n_given=(1, 2, 4, 6, 10),
-                    trials: int = 100, seed: int = 0) -> str:
-    """Markdown table of :func:`evaluate_recovery` on ANSUR II's held-out 10 % per sex."""
-    from .ansur import read_ansur, split_indices
-
-    names = {"mean": "mean only", "algorithm2": "Algorithm 2", "linear": "linear regression",
-             "gaussian": "conditional Gaussian"}
-    lines = []
-    for sex in SEXES:
-        rows = read_ansur(sex, data_dir)
-        train, test = split_indices(rows.shape[0], seed=0, test_fraction=0.1)
-        mae = evaluate_recovery(rows[train], rows[test], n_given, trials, seed)
-        lines.append(f"**{sex}** (fit on {train.size} rows, tested on {test.size})\n")
-        lines.append("| method | " + " | ".join(f"{k} given" for k in n_given) + " |")
-        lines.append("|---|" + "---:|" * len(n_given))
-        for method in ("mean", "algorithm2", "linear", "gaussian"):
-            lines.append(f"| {names[method]} | "
-                         + " | ".join(f"{mae[(method, k)]:.1f}" for k in n_given) + " |")
-        lines.append("")
-    return "\n".join(lines)
-
-
-# ----------------------------------------------------------------------- CLI
+# -------------------------------------------------------------- text input/output
 def parse_settings(settings: list[str] | None) -> dict[str, float]:
     """``["stature=1650", ...]`` -> validated {key: mm}; a bad item raises BodysizeError."""
     given: dict[str, float] = {}
@@ -501,46 +428,3 @@ def format_table(pred: Prediction) -> str:
     pl = pred.plausibility
     lines.append(f"plausibility: {pl.label} (d2 = {pl.d2:.2f} on {pl.dof} measurements, p = {pl.p:.3g})")
     return "\n".join(lines)
-
-
-def _cmd_predict(args) -> int:
-    given = parse_settings(args.set)
-    model = load_measurement_model(args.sex, args.measurement_model)
-    pred = model.predict(given, method=args.method)
-    pl = pred.plausibility
-    if pl.label != "typical":
-        print(f"warning: {pl.label} combination of measurements (p = {pl.p:.3g}, d2 = {pl.d2:.1f} "
-              f"on {pl.dof}); predictions extrapolate the training population", file=sys.stderr)
-    if args.json:
-        print(json.dumps(pred.to_json(), indent=None))
-    else:
-        print(format_table(pred))
-    return 0
-
-
-def _cmd_build(args) -> int:
-    for sex, path in build_ansur_models(args.data_dir, args.out_dir).items():
-        print(f"{sex}: {path} ({path.stat().st_size} bytes)")
-    return 0
-
-
-def register_cli(subparsers) -> None:
-    """Add the ``predict`` and ``measurement-models`` sub-commands."""
-    p = subparsers.add_parser(
-        "predict", help="predict missing measurements from the given ones",
-        description="Predict all 26 measurements (mm) from any subset, with an SD per value.")
-    p.add_argument("--sex", required=True, choices=SEXES)
-    p.add_argument("--set", action="append", metavar="KEY=MM", default=[],
-                   help="a given measurement in millimetres (repeatable)")
-    p.add_argument("--method", choices=METHODS, default="gaussian")
-    p.add_argument("--measurement-model", default="ansur", metavar="ansur|population|PATH",
-                   help="statistics to predict from (default: ansur)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=_cmd_predict)
-
-    b = subparsers.add_parser(
-        "measurement-models", help="rebuild assets/measurement_model_{female,male}.npz from ANSUR II",
-        description="Fit the ANSUR II measurement models on all survey rows and write them.")
-    b.add_argument("--data-dir", type=Path, default=None, help="folder of the ANSUR II CSVs")
-    b.add_argument("--out-dir", type=Path, default=None, help="output folder (default: assets/)")
-    b.set_defaults(func=_cmd_build)

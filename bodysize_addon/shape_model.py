@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 from scipy import linalg
 
+from .assets import load_npz
 from .encoding import CODE_SIZE
 from .errors import BodysizeError
 from .keys import KEYS, check_sex
@@ -147,13 +148,7 @@ class ShapeModel:
     @classmethod
     def load(cls, path: str | Path) -> "ShapeModel":
         path = Path(path)
-        if not path.is_file():
-            raise BodysizeError(f"shape model not found: {path} (run 'make model')")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                a = {k: z[k] for k in z.files}
-        except Exception as exc:  # zipfile/pickle/OS errors all mean "not our file"
-            raise BodysizeError(f"{path}: not a readable shape model ({type(exc).__name__})") from None
+        a = load_npz(path, "shape model", missing_hint=" (run 'make model')")
         if str(a.get("kind", "")) != "bodysize-shape-model":
             raise BodysizeError(f"{path}: not a bodysize shape model")
         if int(a.get("shape_format_version", -1)) != FORMAT_VERSION:

@@ -2,8 +2,8 @@
 
 13,380 vertices and 13,378 quads in MakeHuman's own vertex order, canonical
 frame (metres, Z up, facing -Y).  :func:`load_template` reads the compact
-``assets/template.npz`` shipped with the extension; :func:`build_template`
-makes that file from the MakeHuman source assets (training time only).
+``assets/template.npz`` shipped with the extension; ``bodysize_build.template``
+makes that file from the MakeHuman source assets.
 """
 
 from __future__ import annotations
@@ -14,10 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .assets import TEMPLATE_FILE, load_npz
 from .errors import BodysizeError
 
-ASSETS = Path(__file__).resolve().parent.parent / "assets"
-TEMPLATE_FILE = ASSETS / "template.npz"
 N_VERTICES = 13380
 N_QUADS = 13378
 
@@ -68,54 +67,15 @@ class Template:
         return (a + a.T).tocsr()
 
 
-def build_template() -> dict:
-    """Arrays for ``assets/template.npz`` from MakeHuman's base.obj (needs ``anny``)."""
-    from . import makehuman as mh
-
-    obj = mh.read_base_obj()
-    quads, quad_uvs = obj["groups"]["body"]
-    if quads.shape != (N_QUADS, 4) or quads.max() >= N_VERTICES:
-        raise BodysizeError(f"unexpected MakeHuman body group: {quads.shape} faces")
-    used_uv = np.unique(quad_uvs)
-    remap = np.full(len(obj["uvs"]), -1, dtype=np.int64)
-    remap[used_uv] = np.arange(len(used_uv))
-    mirror = mh.read_mirror()[:N_VERTICES]
-    if mirror.max() >= N_VERTICES:
-        raise BodysizeError("MakeHuman mirror table maps body vertices outside the body")
-    return {
-        "vertices": obj["vertices"][:N_VERTICES],
-        "quads": quads.astype(np.int32),
-        "uvs": obj["uvs"][used_uv].astype(np.float32),
-        "quad_uvs": remap[quad_uvs].astype(np.int32),
-        "mirror": mirror.astype(np.int32),
-    }
-
-
-def write_template(path: Path = TEMPLATE_FILE) -> Path:
-    """Build the template from MakeHuman data and save it as a compressed npz."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    arrays = build_template()
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    tmp.replace(path)
-    return path
-
-
 def _from_npz(path: Path) -> Template:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            t = Template(
-                vertices=z["vertices"].astype(np.float64),
-                quads=z["quads"].astype(np.int64),
-                uvs=z["uvs"].astype(np.float64),
-                quad_uvs=z["quad_uvs"].astype(np.int64),
-                mirror=z["mirror"].astype(np.int64),
-            )
-    except FileNotFoundError:
-        raise BodysizeError(f"template file not found: {path}") from None
-    except (KeyError, ValueError, OSError) as exc:
-        raise BodysizeError(f"template file {path} is not a bodysize template ({exc})") from None
+    z = load_npz(path, "bodysize template file", required=("vertices", "quads", "uvs", "quad_uvs", "mirror"))
+    t = Template(
+        vertices=z["vertices"].astype(np.float64),
+        quads=z["quads"].astype(np.int64),
+        uvs=z["uvs"].astype(np.float64),
+        quad_uvs=z["quad_uvs"].astype(np.int64),
+        mirror=z["mirror"].astype(np.int64),
+    )
     if t.vertices.shape != (N_VERTICES, 3) or t.quads.shape != (N_QUADS, 4):
         raise BodysizeError(f"template file {path} has {len(t.vertices)} vertices, expected {N_VERTICES}")
     return t
@@ -125,17 +85,3 @@ def _from_npz(path: Path) -> Template:
 def load_template(path: str | Path = TEMPLATE_FILE) -> Template:
     """The shipped template (cached: one instance per path)."""
     return _from_npz(Path(path))
-
-
-def register_cli(sub) -> None:
-    """``template --out FILE``: rebuild the template asset from the MakeHuman data."""
-    p = sub.add_parser("template", help="rebuild assets/template.npz from the MakeHuman data (needs anny)")
-    p.add_argument("--out", default=str(TEMPLATE_FILE), help="output npz (default: %(default)s)")
-    p.set_defaults(func=_cli)
-
-
-def _cli(args) -> int:
-    path = write_template(Path(args.out))
-    t = load_template.__wrapped__(path)
-    print(f"wrote {path}: {len(t.vertices)} vertices, {len(t.quads)} quads, {len(t.uvs)} UVs")
-    return 0

@@ -86,7 +86,7 @@ def model_choice(context, sex: str) -> tuple[str | None, str]:
 
 def _shape_model(sex: str, path: str | None):
     from ..bodysize_addon.shape_model import ShapeModel
-    from ..bodysize_addon.train import default_model_path
+    from ..bodysize_addon.assets import default_model_path
 
     key = (sex, path)
     if key not in _shape_models:

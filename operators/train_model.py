@@ -82,7 +82,7 @@ class TrainJob:
         from ..bodysize_addon.meshio import read_mesh
         from ..bodysize_addon.recovery import MeasurementModel, load_measurement_model
         from ..bodysize_addon.shape_model import train_shape_model
-        from ..bodysize_addon.train import region_triangles
+        from ..bodysize_addon.training import region_triangles
 
         t0 = time.perf_counter()
         files = self.files()

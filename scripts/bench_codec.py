@@ -20,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bodysize_addon import makehuman  # noqa: E402
+from bodysize_build import makehuman  # noqa: E402
 from bodysize_addon.decoding import Decoder  # noqa: E402
 from bodysize_addon.encoding import encode, encode_many, rigid_align  # noqa: E402
 from bodysize_addon.template import load_template  # noqa: E402

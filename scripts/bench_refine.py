@@ -18,7 +18,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bodysize_addon.keys import KEYS  # noqa: E402
 from bodysize_addon.measure import measure  # noqa: E402
-from bodysize_addon.population import synthesise  # noqa: E402
+from bodysize_build.population import synthesise  # noqa: E402
 from bodysize_addon.refine import get_refiner, refine  # noqa: E402
 
 

@@ -21,7 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bodysize_addon import population  # noqa: E402
+from bodysize_build import population  # noqa: E402
 from bodysize_addon.ansur import read_ansur  # noqa: E402
 from bodysize_addon.keys import KEYS, SEXES  # noqa: E402
 from bodysize_addon.measure import measure  # noqa: E402

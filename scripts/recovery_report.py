@@ -11,7 +11,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bodysize_addon.recovery import recovery_report  # noqa: E402
+from bodysize_build.recovery_eval import recovery_report  # noqa: E402
 
 
 def main() -> int:

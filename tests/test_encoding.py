@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from bodysize_addon import encoding, makehuman
+from bodysize_addon import encoding
+from bodysize_build import makehuman
 from bodysize_addon.decoding import Decoder
 from bodysize_addon.encoding import encode, encode_many, polar, rigid_align
 from bodysize_addon.errors import BodysizeError

@@ -10,7 +10,7 @@ import pytest
 from bodysize_addon.cli import main
 from bodysize_addon.keys import KEYS
 from bodysize_addon.meshio import read_mesh
-from bodysize_addon.train import default_model_path
+from bodysize_addon.assets import default_model_path
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from bodysize_addon import cli, makehuman as mh
+from bodysize_addon import cli
+from bodysize_build import makehuman as mh
 from bodysize_addon.errors import BodysizeError
 from bodysize_addon.keys import KEYS, KIND, RANGES
 from bodysize_addon.landmarks import load_landmarks
@@ -194,7 +195,6 @@ def test_bad_input_is_refused():
 
 
 def test_cli_prints_json_and_rejects_a_bad_file(tmp_path, template, capsys, monkeypatch):
-    monkeypatch.setattr(cli, "COMMAND_MODULES", [".measure"])
     body = write_obj(tmp_path / "body.obj", template.vertices)
     assert cli.main(["measure", str(body), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

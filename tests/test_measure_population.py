@@ -12,7 +12,7 @@ from bodysize_addon.measure import measure
 
 @pytest.fixture(scope="module", params=["female", "male"])
 def bodies(request):
-    from bodysize_addon.population import synthesise
+    from bodysize_build.population import synthesise
 
     pop = synthesise(request.param, 3, seed=21)
     return [v.astype(np.float64) for v in pop.vertices]

@@ -12,7 +12,7 @@ from bodysize_addon.meshio import read_mesh, write_obj, write_ply
 
 @pytest.fixture(scope="module")
 def body():
-    from bodysize_addon.population import synthesise
+    from bodysize_build.population import synthesise
 
     return synthesise("male", 1, seed=5).vertices[0].astype(np.float64)
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bodysize_addon import cli, makehuman
-from bodysize_addon import population as P
+from bodysize_addon import cli
+from bodysize_build import makehuman
+from bodysize_build import population as P
 from bodysize_addon.errors import BodysizeError
 
 
@@ -208,7 +209,7 @@ def test_cli_rejects_unwritable_path(tmp_path, capsys):
 
 
 def test_load_population_errors(tmp_path):
-    with pytest.raises(BodysizeError, match="does not exist"):
+    with pytest.raises(BodysizeError, match="not found"):
         P.load_population(tmp_path / "missing.npz")
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"this is not a zip file")

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from bodysize_addon import cli, recovery
+from bodysize_addon import assets, cli, recovery
 from bodysize_addon.ansur import read_ansur, split_indices
 from bodysize_addon.errors import BodysizeError
 from bodysize_addon.keys import INDEX, KEYS, RANGES
@@ -282,7 +282,7 @@ def test_save_load_round_trip_and_embedding(tmp_path, female):
 
 
 def test_population_source_missing_says_make_model(tmp_path, monkeypatch, female):
-    monkeypatch.setattr(recovery, "ASSETS", tmp_path)
+    monkeypatch.setattr(assets, "ASSETS", tmp_path)
     with pytest.raises(BodysizeError, match="make model"):
         load_measurement_model("male", "population")
     (tmp_path / "models").mkdir()
@@ -319,8 +319,6 @@ def test_fit_rejects_bad_rows():
 # ---------------------------------------------------------------------- CLI
 @pytest.fixture
 def run(monkeypatch, capsys):
-    # Only this module's commands, so the test does not depend on the others.
-    monkeypatch.setattr(cli, "COMMAND_MODULES", [".recovery"])
 
     def _run(*argv):
         code = cli.main(["predict", *argv])
@@ -368,6 +366,6 @@ def test_cli_repeated_key_exits_2(run):
 
 
 def test_cli_population_without_model_exits_2(run, monkeypatch, tmp_path):
-    monkeypatch.setattr(recovery, "ASSETS", tmp_path)
+    monkeypatch.setattr(assets, "ASSETS", tmp_path)
     code, _, err = run("--sex", "male", "--measurement-model", "population")
     assert code == 2 and "make model" in err

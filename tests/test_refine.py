@@ -13,7 +13,7 @@ from bodysize_addon.refine import gauge_gradient, refine
 
 @pytest.fixture(scope="module")
 def bodies():
-    from bodysize_addon.population import synthesise
+    from bodysize_build.population import synthesise
 
     return synthesise("female", 6, seed=3).vertices.astype(np.float64)
 

@@ -9,8 +9,9 @@ from scipy.sparse import csgraph
 from bodysize_addon.errors import BodysizeError
 from bodysize_addon.regions import (
     ADJACENT, BAND_RINGS, INDEX, MIRROR_REGION, REGION_NAMES, REGIONS_FILE,
-    build_regions, load_regions, triangle_membership,
+    load_regions, triangle_membership,
 )
+from bodysize_build.regions import build_regions
 
 
 @pytest.fixture(scope="module")

@@ -50,7 +50,7 @@ def winding_number(points: np.ndarray, vertices: np.ndarray, triangles: np.ndarr
 
 def extreme_bodies() -> dict[str, np.ndarray]:
     """Shortest, tallest, thinnest and heaviest body of each sex's population (by height and mean waist radius)."""
-    from bodysize_addon.population import load_population
+    from bodysize_build.population import load_population
 
     out = {}
     for sex in ("female", "male"):

@@ -13,8 +13,8 @@ from bodysize_addon.shape_model import ShapeModel
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
     """A model trained on 120 female bodies (108 train / 12 test), and its population."""
-    from bodysize_addon.population import save_population, synthesise
-    from bodysize_addon.train import train
+    from bodysize_build.population import save_population, synthesise
+    from bodysize_addon.training import train
 
     d = tmp_path_factory.mktemp("small")
     pop = synthesise("female", 120, seed=11)

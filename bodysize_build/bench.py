@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .keys import SEXES
+from bodysize_addon.keys import SEXES
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 ROOT = Path(__file__).resolve().parent.parent
@@ -40,10 +40,10 @@ def _median_ms(fn, repeats: int) -> float:
 
 
 def bench_sex(sex: str, repeats: int) -> dict:
-    from .decoding import Decoder
-    from .generate import Generator
-    from .measure import measure
-    from .refine import refine
+    from bodysize_addon.decoding import Decoder
+    from bodysize_addon.generate import Generator
+    from bodysize_addon.measure import measure
+    from bodysize_addon.refine import refine
 
     t = time.perf_counter()
     Decoder()
@@ -124,13 +124,7 @@ def run(repeats: int = 15, train: bool = True, out: Path = DOCS / "performance.m
     return text
 
 
-def _cmd(args) -> int:
+def run_cli(args) -> int:
+    """``bench`` (see the module docstring)."""
     print(run(repeats=args.repeats, train=not args.no_train))
     return 0
-
-
-def register_cli(sub) -> None:
-    p = sub.add_parser("bench", help="print median timings into docs/performance.md")
-    p.add_argument("--repeats", type=int, default=15)
-    p.add_argument("--no-train", action="store_true", help="skip timing the training")
-    p.set_defaults(func=_cmd)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import BodysizeError
+from bodysize_addon.errors import BodysizeError
 
 N_BODY_VERTICES = 13380
 N_BODY_QUADS = 13378

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .keys import KEYS, SEXES
+from bodysize_addon.keys import KEYS, SEXES
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 BUILD = Path(__file__).resolve().parent.parent / "build"
@@ -62,7 +62,7 @@ def shape_errors(gen: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
     The generated body is first rigidly aligned to the reference (Kabsch), as
     for the round-trip checks: a body's orientation is not part of its shape.
     """
-    from .encoding import rigid_align
+    from bodysize_addon.encoding import rigid_align
 
     gen = rigid_align(gen, ref)
     diag = np.linalg.norm(ref.max(axis=0) - ref.min(axis=0))
@@ -79,13 +79,14 @@ def _row(name, err, rel, haus, pv):
 
 
 def evaluate_sex(sex: str, quick: bool, progress) -> dict:
-    from .ansur import split_indices
+    from bodysize_addon.ansur import split_indices
     from .baselines import GlobalGP, GlobalLinear
-    from .encoding import encode_many
-    from .generate import Generator, place_on_floor, shared_decoder
-    from .measure import measure
-    from .shape_model import ShapeModel
-    from .train import default_model_path, measure_all
+    from bodysize_addon.encoding import encode_many
+    from bodysize_addon.generate import Generator, place_on_floor, shared_decoder
+    from bodysize_addon.measure import measure
+    from bodysize_addon.shape_model import ShapeModel
+    from bodysize_addon.assets import default_model_path
+    from bodysize_addon.training import measure_all
 
     model = ShapeModel.load(default_model_path(sex))
     pop = population_for(model, sex, progress)
@@ -141,12 +142,12 @@ def evaluate_sex(sex: str, quick: bool, progress) -> dict:
     per_key_max = {k: float(refined_err[:, j].max()) for j, k in enumerate(KEYS)}
 
     # Figure 4, population split: fit on the training bodies' measurements.
-    from .recovery import evaluate_recovery
+    from .recovery_eval import evaluate_recovery
 
     trials = 20 if quick else 100
     M_train = M_base if quick else measure_all(pop.vertices[train_idx])
     fig_pop = evaluate_recovery(M_train, M_test, n_given=range(1, 11), trials=trials, seed=0)
-    from .ansur import read_ansur
+    from bodysize_addon.ansur import read_ansur
 
     rows_a = read_ansur(sex)
     tr, te = split_indices(len(rows_a), seed=0, test_fraction=0.1)
@@ -256,15 +257,8 @@ def run(quick: bool = False, out_dir: Path = DOCS, sexes=SEXES) -> list[dict]:
     return results
 
 
-def _cmd(args) -> int:
+def run_cli(args) -> int:
+    """``evaluate`` (see the module docstring)."""
     run(quick=args.quick, out_dir=Path(args.out_dir), sexes=args.sex or SEXES)
     print(f"wrote {Path(args.out_dir) / 'results.md'}", file=sys.stderr)
     return 0
-
-
-def register_cli(sub) -> None:
-    p = sub.add_parser("evaluate", help="write docs/results.md: Tables 1-2 and Figure 4 on held-out bodies")
-    p.add_argument("--quick", action="store_true", help="small smoke run (fewer bodies and trials)")
-    p.add_argument("--sex", action="append", choices=SEXES, help="only this sex (repeatable)")
-    p.add_argument("--out-dir", default=str(DOCS))
-    p.set_defaults(func=_cmd)

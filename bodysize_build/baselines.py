@@ -17,7 +17,7 @@ import numpy as np
 from scipy import linalg, optimize
 from scipy.spatial.distance import cdist
 
-from .shape_model import pca
+from bodysize_addon.shape_model import pca
 
 GLOBAL_EXPLAINED = 0.999
 GLOBAL_MAX_COMPONENTS = 80

@@ -41,8 +41,9 @@ from pathlib import Path
 import numpy as np
 
 from . import makehuman
-from .errors import BodysizeError
-from .keys import check_sex
+from bodysize_addon.assets import load_npz
+from bodysize_addon.errors import BodysizeError
+from bodysize_addon.keys import check_sex
 
 N_BODY = makehuman.N_BODY_VERTICES
 
@@ -603,18 +604,7 @@ def _check_writable(path: Path) -> None:
 def load_population(path: str | Path) -> Population:
     """Read a population file written by :func:`save_population` / the CLI."""
     path = Path(path)
-    if not path.is_file():
-        raise BodysizeError(f"population file {path} does not exist")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            missing = [k for k in _FILE_KEYS if k not in npz.files]
-            if missing:
-                raise BodysizeError(f"{path} is not a population file: missing {', '.join(missing)}")
-            d = {k: npz[k] for k in _FILE_KEYS}
-    except BodysizeError:
-        raise
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise BodysizeError(f"{path} is not a readable population file ({exc})") from None
+    d = load_npz(path, "population file", required=_FILE_KEYS)
     v, params, joints, ages = d["vertices"], d["params"], d["joints"], d["ages"]
     n = len(v) if v.ndim else 0
     if v.ndim != 3 or v.shape[1:] != (N_BODY, 3) or n == 0:
@@ -635,7 +625,8 @@ def load_population(path: str | Path) -> Population:
 # --------------------------------------------------------------------------- CLI
 
 
-def _cmd_population(args) -> int:
+def run_cli(args) -> int:
+    """``population --sex S --n N [--seed K] --out FILE``."""
     check_sex(args.sex)
     if args.n < 1:
         raise BodysizeError(f"--n must be at least 1, got {args.n}")
@@ -656,18 +647,3 @@ def _cmd_population(args) -> int:
     progress(f"{args.n} bodies in {dt:.2f} s ({args.n / dt:.0f} bodies/s); "
              f"stature {s.mean():.0f} +- {s.std(ddof=1) if args.n > 1 else 0.0:.0f} mm; wrote {out}")
     return 0
-
-
-def register_cli(subparsers) -> None:
-    """Add the ``population`` sub-command."""
-    sp = subparsers.add_parser(
-        "population",
-        help="synthesise a random training population of one sex (npz)",
-        description="Synthesise N distinct adult bodies in the template topology from "
-                    "MakeHuman's macro and local targets; deterministic for a seed.",
-    )
-    sp.add_argument("--sex", required=True, help="female or male")
-    sp.add_argument("--n", type=int, required=True, help="number of bodies")
-    sp.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    sp.add_argument("--out", required=True, help="output .npz file")
-    sp.set_defaults(func=_cmd_population)

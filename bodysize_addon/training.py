@@ -1,0 +1,181 @@
+"""Train one sex's block shape model: from a folder of meshes, or from a synthetic population.
+
+Pipeline (both entry points): measure every training body (26 measurements),
+encode it (:mod:`.encoding`), fit the per-region PCA + selected regressions
+(:mod:`.shape_model`), and embed a measurement model (:mod:`.recovery`) fitted
+on a survey table (``measurements_csv``) or on the training bodies' own
+measurements.
+
+* :func:`train_from_meshes`: OBJ/PLY meshes in the template topology, with
+  ``progress(fraction, message)`` and ``cancel() -> bool`` callbacks (the
+  Blender Training sub-panel runs it in a worker thread).
+* :func:`train`: a population file of ``python -m bodysize_addon population``
+  (``make model``), split 90/10 with a seed; the 10 % are held out.
+
+Neither saves: the caller writes ``model.save(tmp); tmp.replace(out)``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import BodysizeError, Cancelled
+from .keys import KEYS, check_sex
+
+TEST_FRACTION = 0.1
+MIN_MESHES = 10  # fewer cannot support a per-region PCA; a useful model needs hundreds
+POPULATION_ARRAYS = ("vertices", "sex", "seed")
+
+
+def measure_all(vertices: np.ndarray, progress=None) -> np.ndarray:
+    """(n, 13380, 3) bodies -> (n, 26) mm in KEYS order."""
+    from .measure import measure
+
+    out = np.empty((len(vertices), len(KEYS)))
+    for i, v in enumerate(vertices):
+        m = measure(v)
+        out[i] = [m[k] for k in KEYS]
+        if progress and (i + 1) % 200 == 0:
+            progress(f"measured {i + 1}/{len(vertices)} bodies")
+    return out
+
+
+def region_triangles() -> list[tuple[str, np.ndarray]]:
+    """[(region name, (t,) triangle indices)] of the 16 regions."""
+    from .regions import load_regions, triangle_membership
+    from .template import load_template
+
+    regions = load_regions()
+    member = triangle_membership(load_template())
+    return [(name, np.flatnonzero(member[:, i])) for i, name in enumerate(regions.names)]
+
+
+def read_population(path) -> tuple[np.ndarray, str, int]:
+    """(vertices (n, 13380, 3) float32 metres, sex, seed) of a population file (plain npz read)."""
+    from .assets import load_npz
+    from .template import N_VERTICES
+
+    z = load_npz(path, "population file", required=POPULATION_ARRAYS)
+    v = z["vertices"]
+    if v.ndim != 3 or v.shape[1:] != (N_VERTICES, 3) or len(v) == 0:
+        raise BodysizeError(f"{path}: vertices have shape {v.shape}, expected (N, {N_VERTICES}, 3)")
+    return v, check_sex(str(z["sex"])), int(z["seed"])
+
+
+def train_from_meshes(sex: str, mesh_paths, measurements_csv=None, *, progress=None, cancel=None,
+                      trained_in: str = "blender"):
+    """Train a ShapeModel (not saved) from meshes in the template topology.
+
+    mesh_paths: at least ``MIN_MESHES`` OBJ/PLY files (vertices in metres);
+    measurements_csv: optional ANSUR II-style survey for the embedded
+    measurement model (else the meshes' own measurements, or ANSUR II's
+    statistics when there are fewer than 28 meshes).  progress(fraction 0..1,
+    message) is called between steps; cancel() -> True there raises
+    :class:`.errors.Cancelled`.  ``meta`` records the meshes' folder, their
+    number, the measurement model, the time and ``trained_in``.
+    """
+    from .ansur import read_survey_csv
+    from .encoding import encode_many
+    from .measure import measure
+    from .meshio import read_mesh
+    from .recovery import MeasurementModel, load_measurement_model
+    from .shape_model import train_shape_model
+    from .template import N_VERTICES
+
+    check_sex(sex)
+
+    def say(fraction: float, message: str) -> None:
+        if progress is not None:
+            progress(fraction, message)
+        if cancel is not None and cancel():
+            raise Cancelled("training cancelled")
+
+    t0 = time.perf_counter()
+    files = [Path(p) for p in mesh_paths]
+    n = len(files)
+    if n < MIN_MESHES:
+        raise BodysizeError(f"{n} meshes are too few to train: need at least {MIN_MESHES}")
+    folder = files[0].parent.name
+    rows = None
+    if measurements_csv:  # read first: a bad CSV should fail before minutes of work
+        say(0.0, f"reading {Path(measurements_csv).name}")
+        rows = read_survey_csv(measurements_csv)
+    vertices = np.empty((n, N_VERTICES, 3), dtype=np.float64)
+    measurements = np.empty((n, len(KEYS)))
+    for i, f in enumerate(files):
+        say(0.4 * i / n, f"measuring {f.name} ({i + 1}/{n})")
+        vertices[i] = read_mesh(f)
+        m = measure(vertices[i])
+        measurements[i] = [m[k] for k in KEYS]
+    say(0.4, f"encoding {n} meshes")
+    codes = encode_many(vertices)
+    del vertices
+    regions = region_triangles()
+    done = [0]
+
+    def region_progress(msg):
+        done[0] += 1
+        say(0.5 + 0.45 * done[0] / len(regions), msg.split(":")[0])
+
+    say(0.5, "fitting regions")
+    model = train_shape_model(sex, codes, measurements, regions, progress=region_progress)
+    del codes
+    if rows is not None:
+        mm = MeasurementModel.fit(rows, label=f"survey {Path(measurements_csv).name}")
+    elif n >= len(KEYS) + 2:
+        mm = MeasurementModel.fit(measurements, label=f"meshes {folder}")
+    else:
+        # too few meshes for a 26 x 26 covariance: embed the ANSUR II statistics instead
+        mm = load_measurement_model(sex, "ansur")
+    model.measurement_arrays = mm.to_arrays(prefix="mm_")
+    model.meta = {"meshes": folder, "n_train": n, "measurement_model": mm.label,
+                  "train_seconds": round(time.perf_counter() - t0, 1), "trained_in": trained_in}
+    say(0.97, "trained")
+    return model
+
+
+def train(sex: str, population_path, measurements_csv=None, seed: int = 0, progress=None):
+    """Train and return a ShapeModel (not saved) from a population file; progress(message)."""
+    from .ansur import read_survey_csv, split_indices
+    from .encoding import encode_many
+    from .recovery import MeasurementModel
+    from .shape_model import train_shape_model
+
+    check_sex(sex)
+    say = progress or (lambda msg: None)
+    t0 = time.perf_counter()
+    vertices, pop_sex, pop_seed = read_population(population_path)
+    if pop_sex != sex:
+        raise BodysizeError(f"{population_path}: population is {pop_sex}, but --sex {sex} was asked")
+    if len(vertices) < 20:
+        raise BodysizeError(f"{population_path}: {len(vertices)} bodies are too few to train (need >= 20)")
+    train_idx, test_idx = split_indices(len(vertices), seed=seed, test_fraction=TEST_FRACTION)
+    say(f"population {population_path}: {len(vertices)} {sex} bodies, {len(train_idx)} train / {len(test_idx)} test")
+    measurements = measure_all(vertices[train_idx], progress=say)
+    say(f"measured in {time.perf_counter() - t0:.1f} s")
+    codes = encode_many(vertices[train_idx])
+    say(f"encoded in {time.perf_counter() - t0:.1f} s")
+    model = train_shape_model(sex, codes, measurements, region_triangles(), progress=say, seed=seed)
+    del codes
+    if measurements_csv:
+        rows = read_survey_csv(measurements_csv)
+        mm = MeasurementModel.fit(rows, label=f"survey {Path(measurements_csv).name}")
+    else:
+        mm = MeasurementModel.fit(measurements, label=f"population {Path(population_path).name}")
+    model.measurement_arrays = mm.to_arrays(prefix="mm_")
+    model.meta = {
+        "population": Path(population_path).name,
+        "population_seed": int(pop_seed),
+        "n_population": len(vertices),
+        "n_train": int(len(train_idx)),
+        "split_seed": int(seed),
+        "test_fraction": TEST_FRACTION,
+        "measurement_model": mm.label,
+        "train_seconds": round(time.perf_counter() - t0, 1),
+        "components": {r.name: int(len(r.explained)) for r in model.regions},
+    }
+    say(f"trained in {time.perf_counter() - t0:.1f} s")
+    return model
