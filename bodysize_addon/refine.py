@@ -7,7 +7,7 @@ Energy over vertex displacements ``d`` ((13380, 3), millimetres)::
 ``g_k`` are the measurement gauges of :mod:`.measure`, located once on the
 initial body ``x0`` and then kept fixed (fixed barycentric points on template
 edges), so every ``g_k`` is piecewise smooth with the analytic gradients of
-:func:`gauge_gradient`.  Two smoothness terms are available:
+:mod:`.gauges`.  Two smoothness terms are available:
 
 * ``energy="paper"``: ``gamma * sum_edges |d_i - d_j|^2`` (gamma = 0.01), the
   paper's energy;
@@ -25,8 +25,6 @@ the smoothness energy is ``|z|^2``, and ``scipy.optimize.least_squares``
 ("trf") runs on the few unknowns ``z`` with an analytic Jacobian.  Further
 rounds re-locate the gauges on the refined body and, for keys whose tape moved,
 add ``A^-1 J^T`` at the new body to the basis.
-``full=True`` solves the same energy over all 40,140 unknowns (slow; for
-verification).
 """
 
 from __future__ import annotations
@@ -41,11 +39,15 @@ from scipy import sparse
 from scipy.interpolate import CubicSpline
 from scipy.optimize import least_squares
 from scipy.sparse.linalg import splu
-from scipy.spatial import ConvexHull, QhullError
 
+from .definitions import get_measurer
 from .errors import BodysizeError
+from .gauges import (
+    gauge_gradient, height_value_grad, hull_value_grad, leaf_value_grad, leaves, polyline_value_grad, vertex_rows,
+)
+from .geometry import back_tape, plane_basis
 from .keys import KEYS
-from .measure import _measurer, _plane_basis, back_tape, locate
+from .measure import locate
 from .meshio import check_vertices
 from .template import N_VERTICES, load_template
 
@@ -62,96 +64,7 @@ FLOOR_BAND_MM = 15.0  # vertices this close to the floor (crown) may become the 
 HINGE_MARGIN_MM = 0.5  # the located buttock stays this much more posterior than the other candidates
 HINGE_WEIGHT = 10.0
 Z_UP = np.array([0.0, 0.0, 1.0])
-X_AXIS = np.array([1.0, 0.0, 0.0])
 GREEN_CACHE = 256  # scalar Green's functions of landmark vertices kept per template (~107 kB each)
-
-
-# -- gauge values and gradients ------------------------------------------------------------
-
-
-def _leaves(gauge) -> list[tuple[object, float]]:
-    """(leaf gauge, factor) pairs: a left/right mean contributes each side with 1/2."""
-    if gauge.parts:
-        f = 1.0 / len(gauge.parts)
-        return [(leaf, f * g) for part in gauge.parts for leaf, g in _leaves(part)]
-    return [(gauge, 1.0)]
-
-
-def _convex_hull(q: np.ndarray) -> np.ndarray:
-    try:
-        return ConvexHull(q).vertices
-    except (QhullError, ValueError):
-        raise BodysizeError("a measurement section became degenerate during refinement") from None
-
-
-def _leaf_value_grad(leaf, p: np.ndarray, basis: np.ndarray | None = None) -> tuple[float, np.ndarray]:
-    """(value mm, gradient (m, 3)) of one leaf gauge at its points p (m, 3) metres.
-
-    The gradient is d value[mm] / d point[mm], i.e. dimensionless.  ``basis``:
-    the hull plane's (2, 3) basis if already known.
-    """
-    G = np.zeros_like(p)
-    kind = leaf.kind
-    if kind == "height":
-        low = 1 + int(np.argmin(p[1:, 2]))
-        G[0, 2] += 1.0
-        G[low, 2] -= 1.0
-        return float(p[0, 2] - p[low, 2]) * 1000.0, G
-    if kind == "distance":
-        diff = p[1] - p[0]
-        n = np.linalg.norm(diff)
-        u = diff / n
-        G[0], G[1] = -u, u
-        return float(n) * 1000.0, G
-    if kind == "polyline":
-        seg = np.diff(p, axis=0)
-        n = np.linalg.norm(seg, axis=1)
-        u = seg / n[:, None]
-        G[:-1] -= u
-        G[1:] += u
-        return float(n.sum()) * 1000.0, G
-    if kind == "hull":
-        basis = _plane_basis(leaf.normal) if basis is None else basis
-        q = p @ basis.T
-        h = _convex_hull(q)  # counter-clockwise for 2-D input
-        qh = q[h]
-        to_next = qh - np.roll(qh, -1, axis=0)
-        lengths = np.linalg.norm(to_next, axis=1)
-        u_next = to_next / lengths[:, None]
-        # each hull vertex moves both of its sides: unit vectors from both neighbours
-        G[h] = (u_next - np.roll(u_next, 1, axis=0)) @ basis
-        return float(lengths.sum()) * 1000.0, G
-    if kind == "breadth":
-        s = p @ leaf.axis
-        hi, lo = int(np.argmax(s)), int(np.argmin(s))
-        G[hi] += leaf.axis
-        G[lo] -= leaf.axis
-        return float(s[hi] - s[lo]) * 1000.0, G
-    raise BodysizeError(f"unknown gauge kind {kind!r}")
-
-
-def gauge_gradient(gauge, vertices: np.ndarray) -> tuple[float, np.ndarray]:
-    """(value mm, gradient (13380, 3)) of a :class:`measure.Gauge` at vertices (13380, 3) metres.
-
-    The gradient is d value[mm] / d vertex[mm] (dimensionless): unit vectors
-    at landmarks and hull vertices chained through the gauge's ``P``.
-    """
-    value, grad = 0.0, np.zeros((N_VERTICES, 3))
-    for leaf, f in _leaves(gauge):
-        val, G = _leaf_value_grad(leaf, leaf.P @ vertices)
-        value += f * val
-        grad += f * (leaf.P.T @ G)
-    return value, grad
-
-
-def gauge_jacobian(gauges: list, vertices: np.ndarray) -> tuple[np.ndarray, sparse.csr_matrix]:
-    """(values (k,) mm, sparse Jacobian (k, 3*13380)) of gauges; columns are vertex-major (3i + c)."""
-    values, rows = [], []
-    for g in gauges:
-        val, grad = gauge_gradient(g, vertices)
-        values.append(val)
-        rows.append(sparse.csr_matrix(grad.reshape(1, -1)))
-    return np.array(values), sparse.vstack(rows).tocsr()
 
 
 # -- per-template set-up --------------------------------------------------------------------
@@ -281,55 +194,34 @@ class _Term:
 
     def __init__(self, row, factor, kind, P, normal=None, axis=None, n_top=1, top="max", margin=0.0):
         self.row, self.factor, self.kind, self.P = row, factor, kind, P
-        self.basis = _plane_basis(normal) if kind == "hull" else None
+        self.basis = plane_basis(normal) if kind == "hull" else None
         self.axis, self.n_top, self.top, self.margin = axis, n_top, top, margin
         self.sl = slice(0, 0)
 
     def value_grad(self, p: np.ndarray) -> tuple[float, np.ndarray]:
-        """(value mm, gradient (m, 3)) at points p (m, 3) metres (heights/hulls; others via _leaf_value_grad)."""
+        """(value mm, gradient (m, 3)) at points p (m, 3) metres, from :mod:`.gauges`."""
         if self.kind == "height":
-            G = np.zeros_like(p)
-            zt = p[: self.n_top, 2]
-            i = int(np.argmax(zt) if self.top == "max" else np.argmin(zt))
-            low = self.n_top + int(np.argmin(p[self.n_top:, 2]))
-            G[i, 2] += 1.0
-            G[low, 2] -= 1.0
-            return float(p[i, 2] - p[low, 2]) * 1000.0, G
+            return height_value_grad(p, self.n_top, self.top)
         if self.kind == "hull":
-            G = np.zeros_like(p)
-            q = p @ self.basis.T
-            h = _convex_hull(q)
-            qh = q[h]
-            to_next = qh - np.roll(qh, -1, axis=0)
-            lengths = np.sqrt(np.einsum("ij,ij->i", to_next, to_next))
-            u_next = to_next / lengths[:, None]
-            G[h] = (u_next - np.roll(u_next, 1, axis=0)) @ self.basis
-            return float(lengths.sum()) * 1000.0, G
+            return hull_value_grad(p, self.basis)
         if self.kind == "backline":
             # waist back length: the tape over the convex (back) side of the midline profile
             keep = back_tape(p @ self.basis.T)  # (y posterior, z)
-            val, Gk = _leaf_value_grad(_POLYLINE, p[keep])
+            val, Gk = polyline_value_grad(p[keep])
             G = np.zeros_like(p)
             G[keep] = Gk
             return val, G
-        return _leaf_value_grad(self, p)
-
-
-class _Polyline:
-    kind = "polyline"
-
-
-_POLYLINE = _Polyline()
+        return leaf_value_grad(self, p)
 
 
 def _back_profile(x: np.ndarray) -> tuple[sparse.csr_matrix, np.ndarray]:
     """All back-midline profile points of measure's waist back length (not only the current tape's), and the (2, 3) (posterior, up) basis."""
-    ms = _measurer()
+    ms = get_measurer()
     v, rot = ms.align(x)
     return ms.back_profile(v, ms.lm.vertices), np.stack([rot[1], Z_UP])
 
 
-def _terms(keys, gauges, x, energy):
+def _terms(keys, gauges, x):
     """Stacked terms of the located gauges, with landmark choices made robust.
 
     Landmarks that measure.locate picks as an extreme (floor = lowest vertex,
@@ -346,7 +238,7 @@ def _terms(keys, gauges, x, energy):
     n_t = len(keys)
     hinge_rows = 0
     for i, (k, g) in enumerate(zip(keys, gauges)):
-        for leaf, f in _leaves(g):
+        for leaf, f in leaves(g):
             if k == "waist_back_length" and leaf.kind == "polyline":
                 try:
                     rows, basis = _back_profile(x)
@@ -373,13 +265,13 @@ def _terms(keys, gauges, x, energy):
             elif k == "crotch_height":
                 c = lm.candidates["crotch"]
                 tops, mode = np.r_[top, c[c != top]], "min"
-            P = _vertex_rows(np.r_[tops, floors])
+            P = vertex_rows(np.r_[tops, floors])
             terms.append(_Term(i, f, "height", P, n_top=len(tops), top=mode))
             if k == "buttock_height" and not hinges:
                 c = lm.candidates["buttock"]
                 c = c[c != top]
-                axis = _measurer().align(x)[1][1]  # the aligned frame's y (posterior) in the body's frame
-                hinges.append(_Term(n_t + hinge_rows, 1.0, "hinge", _vertex_rows(np.r_[top, c]),
+                axis = get_measurer().align(x)[1][1]  # the aligned frame's y (posterior) in the body's frame
+                hinges.append(_Term(n_t + hinge_rows, 1.0, "hinge", vertex_rows(np.r_[top, c]),
                                     axis=axis, margin=HINGE_MARGIN_MM))
                 hinge_rows += len(c)
     terms += hinges
@@ -390,12 +282,6 @@ def _terms(keys, gauges, x, energy):
     return terms, hinge_rows
 
 
-def _vertex_rows(ids) -> sparse.csr_matrix:
-    ids = np.asarray(ids, dtype=np.int64)
-    n = len(ids)
-    return sparse.csr_matrix((np.ones(n), ids, np.arange(n + 1)), shape=(n, N_VERTICES))
-
-
 def _basis_field(gauge, x, landmark_only):
     """Gradient field of one gauge split as ({vertex: 3-vector} at landmark rows, rest (13380, 3)).
 
@@ -404,8 +290,8 @@ def _basis_field(gauge, x, landmark_only):
     the sole and change which vertex is lowest.
     """
     at, rest = {}, np.zeros((N_VERTICES, 3))
-    for leaf, f in _leaves(gauge):
-        _, G = _leaf_value_grad(leaf, leaf.P @ x)
+    for leaf, f in leaves(gauge):
+        _, G = leaf_value_grad(leaf, leaf.P @ x)
         if landmark_only and leaf.kind == "height":
             G[1:] = 0.0
         for r in range(G.shape[0]):
@@ -495,7 +381,7 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
     cols = []  # raw basis columns (13380, 3) mm, smoothness not yet orthonormalised
     images = []  # their A-images: ("dense", (13380, 3)) or ("field", ({vertex: 3-vector}, rest))
     if landmark_only:
-        leaves0 = [_Leaf(leaf, x0) for g in gauges for leaf, _ in _leaves(g)]
+        leaves0 = [_Leaf(leaf, x0) for g in gauges for leaf, _ in leaves(g)]
         S = _stretch_fields(leaves0, x0[:, 2])
         AS = (refiner.A @ S.reshape(N_VERTICES, -1)).reshape(S.shape)
         for j in range(S.shape[2]):
@@ -521,7 +407,7 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
                 break
         else:
             miss = np.ones(n_t, dtype=bool)
-        terms, n_hinge = _terms(keys, gauges, x, refiner.energy)
+        terms, n_hinge = _terms(keys, gauges, x)
         # later rounds only add directions for the keys still missing their targets
         t0 = time.perf_counter()
         fields = [_basis_field(g, x, landmark_only) for g, m in zip(gauges, miss) if m]
@@ -610,36 +496,14 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
     return d, gauges
 
 
-def _solve_full(x0, gauges, t, sw, refiner, stats):
-    Rk = sparse.kron(refiner.R, sparse.identity(3)).tocsr()
-    n = 3 * N_VERTICES
-    reg = math.sqrt(EPS) * sparse.identity(n, format="csr")
-    smooth = sparse.vstack([Rk, reg]).tocsr()
-
-    def fun(dd):
-        x = x0 + 1e-3 * dd.reshape(-1, 3)
-        vals = np.array([gauge_gradient(g, x)[0] for g in gauges])
-        return np.concatenate([sw * (vals - t), smooth @ dd])
-
-    def jac(dd):
-        x = x0 + 1e-3 * dd.reshape(-1, 3)
-        _, J = gauge_jacobian(gauges, x)
-        return sparse.vstack([sparse.diags(sw) @ J, smooth]).tocsr()
-
-    sol = least_squares(fun, np.zeros(n), jac=jac, method="trf", tr_solver="lsmr",
-                        ftol=1e-10, xtol=1e-10, gtol=1e-10, max_nfev=200)
-    stats["nfev"] = sol.nfev
-    return sol.x.reshape(-1, 3)
-
-
 def refine(vertices, targets: dict, weights: dict | None = None, *, energy: str = "smooth",
-           full: bool = False, max_rounds: int = MAX_ROUNDS, tol_mm: float = TOL_MM,
+           max_rounds: int = MAX_ROUNDS, tol_mm: float = TOL_MM,
            slack: dict | None = None, info: dict | None = None) -> np.ndarray:
     """Deform a body so that its measurements approach ``targets``.
 
     vertices: (13380, 3) float metres.  targets: {key: mm}; weights: {key: w >= 0}
     (missing -> 1.0; 0 leaves the key free).  energy: "smooth" (default) or
-    "paper".  full: solve over all vertices instead of the reduced basis (slow).
+    "paper".
     slack: {key: mm} dead zone: a key within ``slack`` of its target is not
     pulled at all, one outside only back to the band's edge (the paper's
     "refine a predicted value only if missed by more than 15 mm").
@@ -662,15 +526,12 @@ def refine(vertices, targets: dict, weights: dict | None = None, *, energy: str 
     gauges = [all_gauges[k] for k in keys]
     t2 = time.perf_counter()
     sw = np.sqrt(w)
-    if full:
-        d = _solve_full(x0, gauges, t, sw, refiner, stats)
-    else:
-        band = None
-        if slack:
-            band = np.array([float(slack.get(k, 0.0)) for k in keys])
-            if not np.all(np.isfinite(band)) or np.any(band < 0):
-                raise BodysizeError("refinement slack must be finite and >= 0 mm")
-        d, gauges = _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, band)
+    band = None
+    if slack:
+        band = np.array([float(slack.get(k, 0.0)) for k in keys])
+        if not np.all(np.isfinite(band)) or np.any(band < 0):
+            raise BodysizeError("refinement slack must be finite and >= 0 mm")
+    d, gauges = _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, band)
     out = x0 + 1e-3 * d
     if info is not None:
         vals = np.array([gauge_gradient(g, out)[0] for g in gauges])

@@ -8,7 +8,8 @@ import pytest
 from bodysize_addon.errors import BodysizeError
 from bodysize_addon.keys import KEYS
 from bodysize_addon.measure import locate, measure
-from bodysize_addon.refine import gauge_gradient, refine
+from bodysize_addon.gauges import gauge_gradient
+from bodysize_addon.refine import refine
 
 
 @pytest.fixture(scope="module")

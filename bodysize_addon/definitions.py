@@ -1,0 +1,411 @@
+"""The 26 measurement definitions (ANSUR II conventions), one small function each.
+
+Each definition takes a :class:`Body` (one body aligned to the template, with
+its landmarks, joint centres and sections) and returns the
+:class:`.gauges.Gauge` of its measurement.  Levels defined by a maximum or
+minimum (hip, calf, ankle, forearm, biceps, hip breadth) are found here by a
+sweep.  The written definitions, with pictures, are in ``docs/measurements.md``.
+:class:`Measurer` holds what is computed once per template (body-part meshes,
+joint matrix); :func:`locate` is the entry point (via :func:`.measure.locate`).
+"""
+
+from __future__ import annotations
+
+from functools import cached_property, lru_cache
+
+import numpy as np
+from scipy import sparse
+
+from .errors import BodysizeError
+from .gauges import Gauge, both_sides, vertex_row
+from .geometry import X_AXIS, Z_AXIS, Mesh, Section, align_about_z, back_tape, hull_perimeter, section
+from .keys import KEYS
+from .landmarks import load_landmarks
+from .template import load_template
+
+# Sweep ranges: fraction along the limb axis between the two joint centres.
+UPPER_ARM_SWEEP = (0.40, 0.65)  # shoulder -> elbow, maximum (biceps)
+FOREARM_SWEEP = (0.12, 0.50)  # elbow -> wrist, maximum
+CALF_SWEEP = (0.20, 0.60)  # knee -> ankle, maximum (below the knee bulge)
+ANKLE_SWEEP = (0.60, 0.90)  # knee -> ankle, minimum above the malleoli
+THIGH_LEVEL = 0.97  # thigh girth level as a fraction of crotch height (just below the gluteal fold)
+N_SWEEP = 5  # + one parabolic refinement: within 0.5 mm of a 25-level sweep on the test bodies
+# neck loop points farther from the midline than this times the neck depth
+# (cervicale to suprasternale, front-back) are trapezius, not neck
+NECK_HALF_WIDTH = 0.75
+SIDES = ("L", "R")
+
+
+class Measurer:
+    """Per-template precomputed data (built once, see :func:`get_measurer`)."""
+
+    def __init__(self):
+        t = load_template()
+        self.template = t
+        self.lm = load_landmarks()
+        self.labels = self.lm.labels
+        self.ref_xy = t.vertices[:, :2] - t.vertices[:, :2].mean(axis=0)
+        self.ref_centre = t.vertices[:, :2].mean(axis=0)
+        self.full = Mesh(t.edges, t.quads)
+        joints = ["shoulder", "elbow", "wrist", "hip", "knee", "ankle"]
+        self.joint_names = [f"{j}.{s}" for s in "LR" for j in joints]
+        self.joint_matrix = self.lm.joint_matrix(self.joint_names)
+        tj = dict(zip(self.joint_names, self.joint_matrix @ t.vertices))
+
+        def part(*names):
+            return np.isin(self.labels, [self.lm.part(n) for n in names])
+
+        def segment(name, a, b):
+            # the limb part's vertices between two joints (with a margin): smaller sections, same loops
+            axis = tj[b] - tj[a]
+            f = (t.vertices - tj[a]) @ axis / (axis @ axis)
+            return part(name) & (f > -0.2) & (f < 1.2)
+
+        self.parts = {"torso": Mesh(t.edges, t.quads, part("torso", "leg.L", "leg.R")),
+                      "neck": Mesh(t.edges, t.quads, part("torso", "head")),
+                      "head": Mesh(t.edges, t.quads, part("head"))}
+        for s in "LR":
+            self.parts[f"leg.{s}"] = Mesh(t.edges, t.quads, part(f"leg.{s}"))
+            self.parts[f"arm.{s}"] = Mesh(t.edges, t.quads, part(f"arm.{s}"))
+            for seg, limb, a, b in (("upperarm", "arm", "shoulder", "elbow"), ("forearm", "arm", "elbow", "wrist"),
+                                    ("shank", "leg", "knee", "ankle")):
+                self.parts[f"{seg}.{s}"] = Mesh(t.edges, t.quads, segment(f"{limb}.{s}", f"{a}.{s}", f"{b}.{s}"))
+        self.mask = {
+            name: np.isin(self.labels, [self.lm.part(p) for p in parts])
+            for name, parts in {
+                "torso": ("torso", "leg.L", "leg.R"),
+                "chest": ("torso",),
+                "head": ("head",),
+                "neck": ("head", "torso"),
+                "leg.L": ("leg.L",),
+                "leg.R": ("leg.R",),
+            }.items()
+        }
+
+    def align(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rigidly move ``v`` onto the template about Z. Returns (aligned (n,3), rotation (3,3))."""
+        return align_about_z(v, self.ref_xy, self.ref_centre)
+
+    def section(self, v, normal, point, mesh: Mesh | None = None) -> Section:
+        """Plane section of ``mesh`` (default: whole body) split into connected loops."""
+        return section(v, normal, point, mesh or self.full)
+
+    def locate(self, vertices: np.ndarray) -> dict:
+        """{key: Gauge} in ``KEYS`` order for checked (13380, 3) vertices; gauges act on these vertices as given."""
+        body = Body(self, vertices)
+        return {k: DEFINITIONS[k](body) for k in KEYS}
+
+    def back_profile(self, v, V) -> sparse.csr_matrix:
+        """Rows (m, 13380) of the back-midline profile, cervicale first, down to a point at waist level.
+
+        v: the aligned body (13380, 3) metres; V: landmark vertices.  The rows
+        are barycentric points on template edges, so they apply to the body in
+        any rigid frame.
+        """
+        c7, om = v[V["cervicale"]], v[V["omphalion"]]
+        sec = self.section(v, X_AXIS, np.zeros(3), self.parts["neck"])
+        p = sec.points(v, slice(None))
+        y_mid = 0.5 * (c7[1] + om[1])
+        back = (p[:, 1] > y_mid) & (p[:, 2] < c7[2]) & (p[:, 2] > om[2])
+        below = (p[:, 1] > y_mid) & (p[:, 2] <= om[2])
+        if back.sum() < 2 or not below.any():
+            raise BodysizeError("the back midline between cervicale and waist was not found")
+        # end point: interpolate on the profile across the waist level
+        i_in = np.flatnonzero(back)[np.argmin(p[back, 2])]
+        i_out = np.flatnonzero(below)[np.argmax(p[below, 2])]
+        s = (p[i_in, 2] - om[2]) / (p[i_in, 2] - p[i_out, 2])
+        end = (1 - s) * sec.rows([i_in]) + s * sec.rows([i_out])
+        return sparse.vstack([vertex_row(V["cervicale"]), sec.rows(back), end]).tocsr()
+
+
+@lru_cache(maxsize=1)
+def get_measurer() -> Measurer:
+    """The :class:`Measurer` of the bundled template (built on first use)."""
+    return Measurer()
+
+
+class Body:
+    """One body as the definitions see it: aligned to the template, with its landmarks located.
+
+    v: aligned (13380, 3) metres; rot: (3, 3) rotation from the input frame
+    (gauges are mapped back to the input frame with it); V: landmark vertex
+    ids; J: joint centres {name: (3,)}; floor/top/crotch/buttock/occiput:
+    vertex ids of the landmarks located as extremes on this body.
+    """
+
+    def __init__(self, ms: Measurer, vertices: np.ndarray):
+        lm = ms.lm
+        self.ms = ms
+        self.v, self.rot = ms.align(vertices)
+        _, y, z = self.v.T
+        self.z = z
+        self.V = lm.vertices
+        self.J = dict(zip(ms.joint_names, ms.joint_matrix @ self.v))
+        self.floor = int(np.argmin(z))
+        self.top = int(np.argmax(z))
+        self.crotch = int(lm.candidates["crotch"][np.argmin(z[lm.candidates["crotch"]])])
+        self.buttock = int(lm.candidates["buttock"][np.argmax(y[lm.candidates["buttock"]])])
+        self.occiput = int(lm.candidates["head_back"][np.argmax(y[lm.candidates["head_back"]])])
+        self.x_in = X_AXIS @ self.rot  # the template's left-right axis in the input frame
+
+    # -- building blocks ----------------------------------------------------------------
+    def height(self, key: str, vertex: int) -> Gauge:
+        """Height of a vertex above the floor (the lowest vertex)."""
+        return Gauge(key, "height", sparse.vstack([vertex_row(vertex), vertex_row(self.floor)]).tocsr())
+
+    def side_height(self, key: str, name: str) -> Gauge:
+        """Mean height of the landmarks ``name.L`` and ``name.R``."""
+        return both_sides(key, *(self.height(key, self.V[f"{name}.{s}"]) for s in SIDES))
+
+    def side_distance(self, key: str, a: str, b: str) -> Gauge:
+        """Mean straight distance between landmarks ``a.S`` and ``b.S`` over both sides."""
+        def one(s):
+            rows = sparse.vstack([vertex_row(self.V[f"{a}.{s}"]), vertex_row(self.V[f"{b}.{s}"])]).tocsr()
+            return Gauge(key, "distance", rows)
+
+        return both_sides(key, one("L"), one("R"))
+
+    def girth(self, key: str, sec: Section, sel: np.ndarray, normal: np.ndarray) -> Gauge:
+        """Girth gauge of the selected section points; ``normal`` (aligned frame) mapped to the input frame."""
+        return Gauge(key, "hull", sec.rows(sel), normal=normal @ self.rot)
+
+    def level(self, zz: float, mask: np.ndarray) -> tuple[Section, np.ndarray]:
+        """Horizontal torso section at height ``zz`` (aligned frame), the loop most on ``mask``."""
+        sec = self.ms.section(self.v, Z_AXIS, np.array([0.0, 0.0, zz]), self.ms.parts["torso"])
+        return sec, sec.pick_by_label(mask)
+
+    def tilted(self, key, front, back, mesh, mask, max_half_width=np.inf) -> Gauge:
+        """Girth in the plane that contains the left-right axis and two landmark vertices."""
+        v = self.v
+        pf, pb = v[front], v[back]
+        n = np.cross(X_AXIS, pb - pf)
+        n = n / np.linalg.norm(n) * np.sign(n[2])
+        sec = self.ms.section(v, n, pf, self.ms.parts.get(mesh))
+        sel = sec.pick_by_label(mask)
+        # a very muscular trapezius joins the neck loop: the tape stays on the neck
+        sel &= np.abs(sec.points(v, slice(None))[:, 0]) <= max_half_width * abs(pb[1] - pf[1])
+        return self.girth(key, sec, sel, n)
+
+    def limb_plane(self, a, b, t, mesh):
+        """Section perpendicular to the axis a->b at fraction t, loop nearest the axis."""
+        v = self.v
+        axis = (b - a) / np.linalg.norm(b - a)
+        centre = a + t * (b - a)
+        sec = self.ms.section(v, axis, centre, mesh)
+        return sec, sec.pick_nearest(v, centre), axis
+
+    def limb_sweep(self, a, b, lo_hi, mesh, best=np.argmax):
+        """Maximum or minimum girth perpendicular to a->b over the fractions ``lo_hi``."""
+        v = self.v
+        ts = np.linspace(*lo_hi, N_SWEEP)
+
+        def at(t):
+            sec, sel, axis = self.limb_plane(a, b, t, mesh)
+            return hull_perimeter(sec.points(v, sel), axis), (sec, sel, axis)
+
+        vals, secs = zip(*(at(t) for t in ts))
+        i = int(best(vals))
+        if 0 < i < len(ts) - 1:
+            # parabola through the best level and its neighbours
+            f0, f1, f2 = vals[i - 1], vals[i], vals[i + 1]
+            den = f0 - 2 * f1 + f2
+            if den != 0:
+                tt = ts[i] + 0.5 * (f0 - f2) / den * (ts[1] - ts[0])
+                val, s = at(tt)
+                if best([vals[i], val]) == 1:
+                    return s
+        return secs[i]
+
+    def limb_girth(self, key, a, b, lo_hi, part, best) -> Gauge:
+        """Mean over both sides of the swept extreme girth between joints ``a`` and ``b``."""
+        def one(s):
+            sec, sel, axis = self.limb_sweep(self.J[f"{a}.{s}"], self.J[f"{b}.{s}"], lo_hi,
+                                             self.ms.parts[f"{part}.{s}"], best)
+            return self.girth(key, sec, sel, axis)
+
+        return both_sides(key, one("L"), one("R"))
+
+    # -- sections shared by a girth and a breadth ---------------------------------------
+    @cached_property
+    def chest(self) -> tuple[Section, np.ndarray]:
+        z, V = self.z, self.V
+        return self.level(0.5 * (z[V["nipple.L"]] + z[V["nipple.R"]]), self.ms.mask["chest"])
+
+    @cached_property
+    def waist(self) -> tuple[Section, np.ndarray]:
+        return self.level(self.z[self.V["omphalion"]], self.ms.mask["torso"])
+
+    @cached_property
+    def hip(self) -> tuple[Section, np.ndarray]:
+        return self.level(self.z[self.buttock], self.ms.mask["torso"])
+
+
+# -- heights -----------------------------------------------------------------------------
+
+
+def stature(b: Body) -> Gauge:
+    """Crown (highest vertex) above the floor."""
+    return b.height("stature", b.top)
+
+
+def cervicale_height(b: Body) -> Gauge:
+    return b.height("cervicale_height", b.V["cervicale"])
+
+
+def acromion_height(b: Body) -> Gauge:
+    return b.side_height("acromion_height", "acromion")
+
+
+def chest_height(b: Body) -> Gauge:
+    """Nipple height, both sides."""
+    return b.side_height("chest_height", "nipple")
+
+
+def waist_height(b: Body) -> Gauge:
+    """Omphalion (navel) height."""
+    return b.height("waist_height", b.V["omphalion"])
+
+
+def buttock_height(b: Body) -> Gauge:
+    """Height of the most posterior buttock point."""
+    return b.height("buttock_height", b.buttock)
+
+
+def crotch_height(b: Body) -> Gauge:
+    return b.height("crotch_height", b.crotch)
+
+
+def knee_height(b: Body) -> Gauge:
+    """Mid-patella height, both sides."""
+    return b.side_height("knee_height", "patella")
+
+
+# -- lengths -----------------------------------------------------------------------------
+
+
+def upper_arm_length(b: Body) -> Gauge:
+    """Acromion to radiale, straight."""
+    return b.side_distance("upper_arm_length", "acromion", "radiale")
+
+
+def forearm_length(b: Body) -> Gauge:
+    """Radiale to stylion, straight."""
+    return b.side_distance("forearm_length", "radiale", "stylion")
+
+
+def waist_back_length(b: Body) -> Gauge:
+    """Cervicale down the back midline to the waist (omphalion) level, as a tape bridging hollows."""
+    rows = b.ms.back_profile(b.v, b.V)
+    return Gauge("waist_back_length", "polyline", rows[back_tape((rows @ b.v)[:, 1:])])
+
+
+# -- girths ------------------------------------------------------------------------------
+
+
+def head_girth(b: Body) -> Gauge:
+    """Over the forehead and the most posterior point of the head (opisthocranion)."""
+    return b.tilted("head_girth", b.V["forehead"], b.occiput, "head", b.ms.mask["head"])
+
+
+def neck_base_girth(b: Body) -> Gauge:
+    """Over suprasternale and cervicale; cut on the whole body (arm-labelled skin can be on its loop)."""
+    return b.tilted("neck_base_girth", b.V["suprasternale"], b.V["cervicale"], "full", b.ms.mask["neck"],
+                    NECK_HALF_WIDTH)
+
+
+def chest_girth(b: Body) -> Gauge:
+    """Horizontal at nipple level."""
+    return b.girth("chest_girth", *b.chest, Z_AXIS)
+
+
+def waist_girth(b: Body) -> Gauge:
+    """Horizontal at omphalion level."""
+    return b.girth("waist_girth", *b.waist, Z_AXIS)
+
+
+def hip_girth(b: Body) -> Gauge:
+    """Horizontal at the level of the most posterior buttock point."""
+    return b.girth("hip_girth", *b.hip, Z_AXIS)
+
+
+def thigh_girth(b: Body) -> Gauge:
+    """Horizontal just below the gluteal fold (``THIGH_LEVEL`` of crotch height), both legs."""
+    z = b.z
+    thigh_z = z[b.floor] + THIGH_LEVEL * (z[b.crotch] - z[b.floor])
+
+    def one(s):
+        sec = b.ms.section(b.v, Z_AXIS, np.array([0.0, 0.0, thigh_z]), b.ms.parts[f"leg.{s}"])
+        return b.girth("thigh_girth", sec, sec.pick_by_label(b.ms.mask[f"leg.{s}"]), Z_AXIS)
+
+    return both_sides("thigh_girth", one("L"), one("R"))
+
+
+def calf_girth(b: Body) -> Gauge:
+    """Maximum perpendicular to the shank below the knee bulge."""
+    return b.limb_girth("calf_girth", "knee", "ankle", CALF_SWEEP, "shank", np.argmax)
+
+
+def ankle_girth(b: Body) -> Gauge:
+    """Minimum perpendicular to the shank above the malleoli."""
+    return b.limb_girth("ankle_girth", "knee", "ankle", ANKLE_SWEEP, "shank", np.argmin)
+
+
+def upper_arm_girth(b: Body) -> Gauge:
+    """Maximum perpendicular to the upper arm (biceps)."""
+    return b.limb_girth("upper_arm_girth", "shoulder", "elbow", UPPER_ARM_SWEEP, "upperarm", np.argmax)
+
+
+def forearm_girth(b: Body) -> Gauge:
+    """Maximum perpendicular to the forearm."""
+    return b.limb_girth("forearm_girth", "elbow", "wrist", FOREARM_SWEEP, "forearm", np.argmax)
+
+
+def wrist_girth(b: Body) -> Gauge:
+    """Perpendicular to the forearm through the stylion."""
+    def one(s):
+        el, wr = b.J[f"elbow.{s}"], b.J[f"wrist.{s}"]
+        axis = (wr - el) / np.linalg.norm(wr - el)
+        p = b.v[b.V[f"stylion.{s}"]]
+        centre = el + ((p - el) @ axis) * axis
+        sec = b.ms.section(b.v, axis, p, b.ms.parts[f"forearm.{s}"])
+        return b.girth("wrist_girth", sec, sec.pick_nearest(b.v, centre), axis)
+
+    return both_sides("wrist_girth", one("L"), one("R"))
+
+
+# -- breadths ----------------------------------------------------------------------------
+
+
+def shoulder_breadth(b: Body) -> Gauge:
+    """Between the two acromia, along the left-right axis."""
+    acromia = sparse.vstack([vertex_row(b.V["acromion.L"]), vertex_row(b.V["acromion.R"])]).tocsr()
+    return Gauge("shoulder_breadth", "breadth", acromia, axis=b.x_in)
+
+
+def chest_breadth(b: Body) -> Gauge:
+    """Width of the chest-girth section."""
+    sec, sel = b.chest
+    return Gauge("chest_breadth", "breadth", sec.rows(sel), axis=b.x_in)
+
+
+def waist_breadth(b: Body) -> Gauge:
+    """Width of the waist-girth section."""
+    sec, sel = b.waist
+    return Gauge("waist_breadth", "breadth", sec.rows(sel), axis=b.x_in)
+
+
+def hip_breadth(b: Body) -> Gauge:
+    """Maximum torso (incl. upper thighs) width between just above the crotch and the waist."""
+    z = b.z
+    stature_m = z[b.top] - z[b.floor]
+    best = None
+    for zz in np.linspace(z[b.crotch] + 0.01 * stature_m, z[b.V["omphalion"]], N_SWEEP + 2):
+        sec, sel = b.level(zz, b.ms.mask["torso"])
+        px = sec.points(b.v, sel)[:, 0]
+        width = px.max() - px.min()
+        if best is None or width > best[0]:
+            best = (width, sec, sel)
+    return Gauge("hip_breadth", "breadth", best[1].rows(best[2]), axis=b.x_in)
+
+
+DEFINITIONS = {k: globals()[k] for k in KEYS}

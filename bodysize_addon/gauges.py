@@ -1,0 +1,212 @@
+"""Gauges: the fixed definition of one measurement on one body, its value and its gradient.
+
+A :class:`Gauge` holds points that are fixed linear combinations of the
+vertices (sparse ``P``, m x 13380) and a kind saying how they reduce to a
+number: ``height`` (landmark above the lowest floor point), ``distance``,
+``polyline`` (length), ``hull`` (convex-hull perimeter in a plane: girths) or
+``breadth`` (extent along an axis).  A left/right measurement is the mean of
+two sub-gauges (``parts``).
+
+Values are millimetres for vertices in metres; gradients are d value[mm] /
+d point[mm] (dimensionless).  :mod:`.refine` takes every value and gradient
+from here (:func:`leaf_value_grad`, :func:`height_value_grad`,
+:func:`hull_value_grad`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import sparse
+
+from .errors import BodysizeError
+from .geometry import convex_hull, hull_perimeter, plane_basis
+from .template import N_VERTICES
+
+KINDS = ("height", "distance", "polyline", "hull", "breadth")
+DEGENERATE = "a measurement section became degenerate during refinement"
+
+
+def row(cols, weights) -> sparse.csr_matrix:
+    """(1, 13380) CSR with ``weights`` at columns ``cols``."""
+    cols = np.atleast_1d(np.asarray(cols, dtype=np.int64))
+    w = np.atleast_1d(np.asarray(weights, dtype=np.float64))
+    return sparse.csr_matrix((w, (np.zeros(len(cols), np.int64), cols)), shape=(1, N_VERTICES))
+
+
+def vertex_row(i: int) -> sparse.csr_matrix:
+    """(1, 13380) CSR selecting vertex ``i``."""
+    return row([int(i)], [1.0])
+
+
+def vertex_rows(ids) -> sparse.csr_matrix:
+    """(n, 13380) CSR selecting vertices ``ids`` in order."""
+    ids = np.asarray(ids, dtype=np.int64)
+    n = len(ids)
+    return sparse.csr_matrix((np.ones(n), ids, np.arange(n + 1)), shape=(n, N_VERTICES))
+
+
+@dataclass(frozen=True, eq=False)
+class Gauge:
+    """Fixed geometric definition of one measurement on one body.
+
+    kind:   one of ``KINDS``.
+    P:      (m, 13380) scipy CSR; ``P @ vertices`` are the points, (m, 3) metres.
+            height: row 0 the landmark, rows 1.. the floor point(s);
+            distance: rows 0, 1; polyline: in order; hull: the section points;
+            breadth: the points whose extent is taken.
+    normal: (3,) unit plane normal (hull), in the frame of the located body.
+    axis:   (3,) unit direction (breadth), same frame.
+    parts:  sub-gauges (left, right): the value is their mean; ``P`` is then empty.
+    """
+
+    key: str
+    kind: str
+    P: sparse.csr_matrix
+    normal: np.ndarray | None = None
+    axis: np.ndarray | None = None
+    parts: tuple = field(default=())
+
+    @property
+    def closed(self) -> bool:
+        """True when the display contour is a closed loop (girths)."""
+        return self.kind == "hull"
+
+    def evaluate(self, vertices: np.ndarray) -> float:
+        """The measurement in millimetres for (13380, 3) vertices in metres."""
+        if self.parts:
+            return float(np.mean([g.evaluate(vertices) for g in self.parts]))
+        p = self.P @ vertices
+        if self.kind == "height":
+            return float(p[0, 2] - p[1:, 2].min()) * 1000.0
+        if self.kind == "distance":
+            return float(np.linalg.norm(p[1] - p[0])) * 1000.0
+        if self.kind == "polyline":
+            return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) * 1000.0
+        if self.kind == "hull":
+            # for 2-D input ConvexHull.area is the perimeter
+            return float(hull_perimeter(p, self.normal)) * 1000.0
+        if self.kind == "breadth":
+            s = p @ self.axis
+            return float(s.max() - s.min()) * 1000.0
+        raise BodysizeError(f"unknown gauge kind {self.kind!r}")
+
+    def points(self, vertices: np.ndarray) -> np.ndarray:
+        """(k, 3) metres display polyline (first part for a left/right mean): hull loop in order for girths."""
+        if self.parts:
+            return self.parts[0].points(vertices)
+        p = self.P @ vertices
+        if self.kind == "height":
+            foot = p[0].copy()
+            foot[2] = p[1:, 2].min()
+            return np.stack([p[0], foot])
+        if self.kind == "hull":
+            return p[convex_hull(p @ plane_basis(self.normal).T).vertices]
+        if self.kind == "breadth":
+            s = p @ self.axis
+            lo = p[np.argmin(s)]
+            return np.stack([lo, lo + (s.max() - s.min()) * self.axis])
+        return p
+
+    def polylines(self, vertices: np.ndarray) -> tuple:
+        """All display polylines: one per side for a left/right mean, else one."""
+        if self.parts:
+            return tuple(g.points(vertices) for g in self.parts)
+        return (self.points(vertices),)
+
+
+def both_sides(key: str, left: Gauge, right: Gauge) -> Gauge:
+    """The mean of a left and a right gauge."""
+    return Gauge(key, left.kind, sparse.csr_matrix((0, N_VERTICES)), parts=(left, right))
+
+
+def leaves(gauge: Gauge) -> list[tuple[Gauge, float]]:
+    """(leaf gauge, factor) pairs: a left/right mean contributes each side with 1/2."""
+    if gauge.parts:
+        f = 1.0 / len(gauge.parts)
+        return [(leaf, f * g) for part in gauge.parts for leaf, g in leaves(part)]
+    return [(gauge, 1.0)]
+
+
+# -- values and gradients at the points of a gauge ----------------------------------------
+
+
+def height_value_grad(p: np.ndarray, n_top: int = 1, top: str = "max") -> tuple[float, np.ndarray]:
+    """Height of the highest (``top="max"``) or lowest of the first ``n_top`` points above the
+    lowest of the others: (value mm, gradient (m, 3))."""
+    G = np.zeros_like(p)
+    zt = p[:n_top, 2]
+    i = int(np.argmax(zt) if top == "max" else np.argmin(zt))
+    low = n_top + int(np.argmin(p[n_top:, 2]))
+    G[i, 2] += 1.0
+    G[low, 2] -= 1.0
+    return float(p[i, 2] - p[low, 2]) * 1000.0, G
+
+
+def polyline_value_grad(p: np.ndarray) -> tuple[float, np.ndarray]:
+    """Length of the polyline through (m, 3) points: (value mm, gradient (m, 3))."""
+    G = np.zeros_like(p)
+    seg = np.diff(p, axis=0)
+    n = np.linalg.norm(seg, axis=1)
+    u = seg / n[:, None]
+    G[:-1] -= u
+    G[1:] += u
+    return float(n.sum()) * 1000.0, G
+
+
+def hull_value_grad(p: np.ndarray, basis: np.ndarray) -> tuple[float, np.ndarray]:
+    """Convex-hull perimeter of (m, 3) points in the plane of the (2, 3) ``basis``: (value mm, gradient (m, 3)).
+
+    Only hull vertices move the perimeter; each moves both of its sides.
+    """
+    G = np.zeros_like(p)
+    q = p @ basis.T
+    h = convex_hull(q, DEGENERATE).vertices  # counter-clockwise for 2-D input
+    qh = q[h]
+    to_next = qh - np.roll(qh, -1, axis=0)
+    lengths = np.sqrt(np.einsum("ij,ij->i", to_next, to_next))
+    u_next = to_next / lengths[:, None]
+    # unit vectors from both neighbours
+    G[h] = (u_next - np.roll(u_next, 1, axis=0)) @ basis
+    return float(lengths.sum()) * 1000.0, G
+
+
+def leaf_value_grad(leaf: Gauge, p: np.ndarray) -> tuple[float, np.ndarray]:
+    """(value mm, gradient (m, 3)) of one leaf gauge at its points p (m, 3) metres."""
+    kind = leaf.kind
+    if kind == "height":
+        return height_value_grad(p)
+    if kind == "distance":
+        G = np.zeros_like(p)
+        diff = p[1] - p[0]
+        n = np.linalg.norm(diff)
+        u = diff / n
+        G[0], G[1] = -u, u
+        return float(n) * 1000.0, G
+    if kind == "polyline":
+        return polyline_value_grad(p)
+    if kind == "hull":
+        return hull_value_grad(p, plane_basis(leaf.normal))
+    if kind == "breadth":
+        G = np.zeros_like(p)
+        s = p @ leaf.axis
+        hi, lo = int(np.argmax(s)), int(np.argmin(s))
+        G[hi] += leaf.axis
+        G[lo] -= leaf.axis
+        return float(s[hi] - s[lo]) * 1000.0, G
+    raise BodysizeError(f"unknown gauge kind {kind!r}")
+
+
+def gauge_gradient(gauge: Gauge, vertices: np.ndarray) -> tuple[float, np.ndarray]:
+    """(value mm, gradient (13380, 3)) of a gauge at vertices (13380, 3) metres.
+
+    The gradient is d value[mm] / d vertex[mm] (dimensionless): unit vectors
+    at landmarks and hull vertices chained through the gauge's ``P``.
+    """
+    value, grad = 0.0, np.zeros((N_VERTICES, 3))
+    for leaf, f in leaves(gauge):
+        val, G = leaf_value_grad(leaf, leaf.P @ vertices)
+        value += f * val
+        grad += f * (leaf.P.T @ G)
+    return value, grad

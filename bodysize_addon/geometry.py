@@ -1,0 +1,156 @@
+"""Mesh geometry the measurements are built from: plane sections, convex hulls, 2-D alignment.
+
+Nothing here knows a measurement.  A :class:`Section` is the set of template
+edges a plane crosses, split into connected loops; its points are fixed
+barycentric combinations of two vertices, so a section located on one body
+is a sparse matrix (:meth:`Section.rows`) that applies to every body in the
+template topology.  Units: metres; vertices (13380, 3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import sparse
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import ConvexHull, QhullError
+
+from .errors import BodysizeError
+from .template import N_VERTICES
+
+X_AXIS = np.array([1.0, 0.0, 0.0])
+Z_AXIS = np.array([0.0, 0.0, 1.0])
+
+
+def plane_basis(normal: np.ndarray) -> np.ndarray:
+    """(2, 3) orthonormal vectors spanning the plane perpendicular to ``normal``."""
+    n = normal / np.linalg.norm(normal)
+    helper = X_AXIS if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(n, helper)
+    u /= np.linalg.norm(u)
+    return np.stack([u, np.cross(n, u)])
+
+
+def convex_hull(points2d: np.ndarray, what: str = "a measurement section is degenerate"):
+    """scipy ConvexHull of (m, 2) points (``.vertices`` counter-clockwise, ``.area`` the perimeter)."""
+    try:
+        return ConvexHull(points2d)
+    except (QhullError, ValueError):
+        raise BodysizeError(f"{what} (too few points for a tape loop)") from None
+
+
+def hull_perimeter(points: np.ndarray, normal: np.ndarray) -> float:
+    """Perimeter (metres) of the convex hull of (m, 3) points projected on the plane of ``normal``."""
+    return convex_hull(points @ plane_basis(normal).T).area
+
+
+def back_tape(q: np.ndarray) -> np.ndarray:
+    """Indices of the profile points q (m, 2: posterior, up; first = top, last = bottom) a tape touches.
+
+    A tape laid down the back bridges hollows: it follows the back (+posterior)
+    side of the points' convex hull.  Returned top to bottom.
+    """
+    hull = convex_hull(q).vertices
+    a, b = q[0], q[-1]
+    side = (b[0] - a[0]) * (q[hull, 1] - a[1]) - (b[1] - a[1]) * (q[hull, 0] - a[0])
+    keep = np.union1d(hull[side >= -1e-12], [0, len(q) - 1])
+    return keep[np.argsort(-q[keep, 1])]
+
+
+def align_about_z(v: np.ndarray, ref_xy: np.ndarray, ref_centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rigidly move ``v`` (n, 3) onto a reference about Z (least squares over all vertices).
+
+    ref_xy: (n, 2) the reference's x, y minus their mean; ref_centre: (2,) that mean.
+    Returns (aligned (n, 3), rotation (3, 3)) with aligned = v @ rot.T + shift.
+    """
+    xy = v[:, :2] - v[:, :2].mean(axis=0)
+    # rotation by theta maximising sum(ref . R xy): closed-form 2-D Kabsch
+    dot = np.einsum("ij,ij->", xy, ref_xy)
+    crs = np.sum(xy[:, 0] * ref_xy[:, 1] - xy[:, 1] * ref_xy[:, 0])
+    th = np.arctan2(crs, dot)
+    c, s = np.cos(th), np.sin(th)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    out = np.einsum("ij,kj->ik", v, rot)
+    out[:, :2] += ref_centre - v[:, :2].mean(axis=0) @ rot[:2, :2].T
+    return out, rot
+
+
+class Mesh:
+    """Edges and quad->edge table of a set of template vertices (all, or one body part)."""
+
+    def __init__(self, edges: np.ndarray, quads: np.ndarray, keep: np.ndarray | None = None):
+        if keep is not None:
+            edges = edges[keep[edges].all(axis=1)]
+            quads = quads[keep[quads].all(axis=1)]
+        self.edges = edges
+        self.quads = quads
+        code = edges[:, 0] * N_VERTICES + edges[:, 1]
+        sides = np.stack([quads, np.roll(quads, -1, axis=1)], axis=-1)
+        sides.sort(axis=-1)
+        qcode = sides[..., 0] * N_VERTICES + sides[..., 1]
+        self.quad_edges = np.searchsorted(code, qcode)  # (q, 4) into self.edges
+
+
+@dataclass
+class Section:
+    """Plane section: crossing edges (k, 2) vertex ids, parameters t (k,), component label (k,)."""
+
+    edges: np.ndarray
+    t: np.ndarray
+    comp: np.ndarray
+    n_comp: int
+
+    def rows(self, select: np.ndarray) -> sparse.csr_matrix:
+        """(k', 13380) CSR for the points of the selected crossings."""
+        e, t = self.edges[select], self.t[select]
+        k = len(t)
+        r = np.repeat(np.arange(k), 2)
+        return sparse.csr_matrix((np.stack([1.0 - t, t], axis=1).ravel(), (r, e.ravel())), shape=(k, N_VERTICES))
+
+    def points(self, v: np.ndarray, select) -> np.ndarray:
+        """(k', 3) metres: the selected crossing points on vertices ``v``."""
+        e, t = self.edges[select], self.t[select][:, None]
+        return (1.0 - t) * v[e[:, 0]] + t * v[e[:, 1]]
+
+    def pick_by_label(self, mask: np.ndarray) -> np.ndarray:
+        """Selection of the loop with the most crossings on vertices of ``mask`` (a body part)."""
+        if self.n_comp == 0:
+            raise BodysizeError("a measurement plane misses the body")
+        score = np.bincount(self.comp, weights=mask[self.edges[:, 0]], minlength=self.n_comp)
+        return self.comp == np.argmax(score)
+
+    def pick_nearest(self, v: np.ndarray, centre: np.ndarray) -> np.ndarray:
+        """Selection of the loop whose centroid is nearest ``centre`` (limb axis point)."""
+        if self.n_comp == 0:
+            raise BodysizeError("a limb measurement plane misses the limb")
+        p = self.points(v, slice(None))
+        cnt = np.bincount(self.comp, minlength=self.n_comp)
+        cen = np.stack([np.bincount(self.comp, p[:, i], self.n_comp) for i in range(3)], axis=1) / cnt[:, None]
+        return self.comp == np.argmin(np.linalg.norm(cen - centre, axis=1))
+
+
+def section(v: np.ndarray, normal: np.ndarray, point: np.ndarray, mesh: Mesh) -> Section:
+    """Plane section of ``mesh`` by the plane through ``point`` with ``normal``, split into connected loops."""
+    # einsum, not BLAS: a threaded BLAS makes this tiny product slower on a busy machine
+    d = np.einsum("ij,j->i", v, normal) - point @ normal
+    corner = (d > 0)[mesh.quads]
+    hit = corner.any(axis=1) & ~corner.all(axis=1)
+    corner = corner[hit]
+    # quad side k joins corners k and k+1; the plane crosses it where their signs differ
+    cross = corner != np.roll(corner, -1, axis=1)
+    qe = mesh.quad_edges[hit]
+    ids, inv = np.unique(qe[cross], return_inverse=True)
+    if len(ids) == 0:
+        return Section(np.zeros((0, 2), np.int64), np.zeros(0), np.zeros(0, np.int64), 0)
+    local = np.full(qe.shape, -1, dtype=np.int64)
+    local[cross] = inv
+    # the plane enters a quad through one side and leaves through another: link them
+    first = np.repeat(local[np.arange(len(local)), np.argmax(cross, axis=1)], 4)
+    other = local.ravel()
+    ok = other >= 0
+    graph = sparse.coo_matrix((np.ones(ok.sum()), (first[ok], other[ok])), shape=(len(ids), len(ids)))
+    n_comp, comp = connected_components(graph, directed=False)
+    ee = mesh.edges[ids]
+    d0, d1 = d[ee[:, 0]], d[ee[:, 1]]
+    return Section(ee, d0 / (d0 - d1), comp, n_comp)
