@@ -10,10 +10,14 @@ ANNY := anny==0.6.2
 POP_N := 1120
 POP_SEED := 2017
 MODELS := assets/models/female.npz assets/models/male.npz
-MODEL_SOURCES := $(addprefix bodysize_addon/,population.py measure.py landmarks.py encoding.py shape_model.py selection.py train.py regions.py) \
+# What a default model depends on: the population synthesis (build tools) and the run-time
+# code that measures, encodes and fits it.
+MODEL_SOURCES := bodysize_build/population.py \
+	$(addprefix bodysize_addon/,measure.py definitions.py geometry.py gauges.py landmarks.py encoding.py \
+	  shape_model.py selection.py training.py regions.py) \
 	assets/regions.npz assets/landmarks.json assets/template.npz
 
-.PHONY: venv demo test model evaluate bench template clean wheels extension test45
+.PHONY: venv demo lint test model evaluate bench template clean wheels extension test45
 # keep the populations: evaluate and bench reuse them
 .SECONDARY: build/population_female.npz build/population_male.npz
 
@@ -29,7 +33,7 @@ $(VENV)/.installed: requirements.txt
 
 model: $(MODELS)
 
-build/population_%.npz: $(VENV)/.installed bodysize_addon/population.py
+build/population_%.npz: $(VENV)/.installed bodysize_build/population.py
 	@mkdir -p $(@D)
 	$(PY) -m bodysize_addon population --sex $* --n $(POP_N) --seed $(POP_SEED) --out $@
 
@@ -39,7 +43,12 @@ assets/models/%.npz: build/population_%.npz $(MODEL_SOURCES)
 demo: venv model
 	$(PY) scripts/demo.py
 
-test: venv model
+# ruff (pinned in requirements.txt, configured in pyproject.toml): lint and format check.
+lint: venv
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+
+test: venv model lint
 	$(PY) -m pytest -q tests
 
 evaluate: venv model

@@ -81,8 +81,9 @@ def _column_map(header: list[str], path: Path) -> list[int]:
         missing = [ANSUR_COLUMN[k] for k, i in zip(KEYS, ansur) if i is None]
     else:
         missing = [k for k, i in zip(KEYS, ours) if i is None]
-    raise BodysizeError(f"{path}: missing column {missing[0]!r}"
-                        + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""))
+    raise BodysizeError(
+        f"{path}: missing column {missing[0]!r}" + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
+    )
 
 
 def _numeric_column(rows: list[list[str]], col: int, name: str, path: Path) -> np.ndarray:
@@ -127,8 +128,9 @@ def read_survey(path: str | Path) -> Survey:
     values = np.column_stack([_numeric_column(body, c, header[c].strip(), path) for c in cols])
     if (values <= 0).any():
         r, c = np.argwhere(values <= 0)[0]
-        raise BodysizeError(f"{path}: row {r + 2}, column {header[cols[c]].strip()!r}: "
-                            f"{values[r, c]:g} mm must be positive")
+        raise BodysizeError(
+            f"{path}: row {r + 2}, column {header[cols[c]].strip()!r}: " f"{values[r, c]:g} mm must be positive"
+        )
 
     lower = {name.strip().lower(): i for i, name in enumerate(header)}
     ids = weight = None

@@ -31,8 +31,10 @@ def build_module(name: str):
     except ModuleNotFoundError as exc:
         if exc.name not in (BUILD_PACKAGE, full):
             raise
-        raise BodysizeError(f"this command needs the {BUILD_PACKAGE} package of a source checkout "
-                            "(build tools are not part of the extension)") from None
+        raise BodysizeError(
+            f"this command needs the {BUILD_PACKAGE} package of a source checkout "
+            "(build tools are not part of the extension)"
+        ) from None
 
 
 def _build(name: str):
@@ -66,8 +68,11 @@ def _cmd_predict(args) -> int:
     pred = model.predict(given, method=args.method)
     pl = pred.plausibility
     if pl.label != "typical":
-        print(f"warning: {pl.label} combination of measurements (p = {pl.p:.3g}, d2 = {pl.d2:.1f} "
-              f"on {pl.dof}); predictions extrapolate the training population", file=sys.stderr)
+        print(
+            f"warning: {pl.label} combination of measurements (p = {pl.p:.3g}, d2 = {pl.d2:.1f} "
+            f"on {pl.dof}); predictions extrapolate the training population",
+            file=sys.stderr,
+        )
     if args.json:
         print(json.dumps(pred.to_json(), indent=None))
     else:
@@ -85,7 +90,9 @@ def _cmd_generate(args) -> int:
     if args.measurements:
         given, file_sex = read_measurement_set(args.measurements)
         if file_sex is not None and file_sex != args.sex:
-            raise BodysizeError(f"{args.measurements}: the file is for sex {file_sex!r}, but --sex {args.sex} was given")
+            raise BodysizeError(
+                f"{args.measurements}: the file is for sex {file_sex!r}, but --sex {args.sex} was given"
+            )
     settings = parse_settings(args.set)
     given = check_values({**given, **settings})
     out = Path(args.out)
@@ -206,7 +213,7 @@ def _add_population(sub) -> None:
         "population",
         help="synthesise a random training population of one sex (npz)",
         description="Synthesise N distinct adult bodies in the template topology from "
-                    "MakeHuman's macro and local targets; deterministic for a seed.",
+        "MakeHuman's macro and local targets; deterministic for a seed.",
     )
     p.add_argument("--sex", required=True, help="female or male")
     p.add_argument("--n", type=int, required=True, help="number of bodies")
@@ -219,20 +226,29 @@ def _add_recovery(sub) -> None:
     from .recovery import METHODS
 
     p = sub.add_parser(
-        "predict", help="predict missing measurements from the given ones",
-        description="Predict all 26 measurements (mm) from any subset, with an SD per value.")
+        "predict",
+        help="predict missing measurements from the given ones",
+        description="Predict all 26 measurements (mm) from any subset, with an SD per value.",
+    )
     p.add_argument("--sex", required=True, choices=SEXES)
-    p.add_argument("--set", action="append", metavar="KEY=MM", default=[],
-                   help="a given measurement in millimetres (repeatable)")
+    p.add_argument(
+        "--set", action="append", metavar="KEY=MM", default=[], help="a given measurement in millimetres (repeatable)"
+    )
     p.add_argument("--method", choices=METHODS, default="gaussian")
-    p.add_argument("--measurement-model", default="ansur", metavar="ansur|population|PATH",
-                   help="statistics to predict from (default: ansur)")
+    p.add_argument(
+        "--measurement-model",
+        default="ansur",
+        metavar="ansur|population|PATH",
+        help="statistics to predict from (default: ansur)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_predict)
 
     b = sub.add_parser(
-        "measurement-models", help="rebuild assets/measurement_model_{female,male}.npz from ANSUR II",
-        description="Fit the ANSUR II measurement models on all survey rows and write them.")
+        "measurement-models",
+        help="rebuild assets/measurement_model_{female,male}.npz from ANSUR II",
+        description="Fit the ANSUR II measurement models on all survey rows and write them.",
+    )
     b.add_argument("--data-dir", type=Path, default=None, help="folder of the ANSUR II CSVs")
     b.add_argument("--out-dir", type=Path, default=None, help="output folder (default: assets/)")
     b.set_defaults(func=_build("measurement_models"))
@@ -310,8 +326,20 @@ def _add_rig(sub) -> None:
 
 
 # Sub-commands in help order.
-COMMANDS = [_add_template, _add_measure, _add_population, _add_recovery, _add_regions, _add_train,
-            _add_generate, _add_evaluate, _add_bench, _add_joints, _add_rig, _add_landmarks]
+COMMANDS = [
+    _add_template,
+    _add_measure,
+    _add_population,
+    _add_recovery,
+    _add_regions,
+    _add_train,
+    _add_generate,
+    _add_evaluate,
+    _add_bench,
+    _add_joints,
+    _add_rig,
+    _add_landmarks,
+]
 
 
 def build_parser() -> argparse.ArgumentParser:

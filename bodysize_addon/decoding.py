@@ -105,7 +105,9 @@ class Decoder:
         self._template_edges = (vt[to] - vt[fr]).reshape(n_t, 3, 3)
         n_e = len(fr)
         rows = np.r_[np.arange(n_e), np.arange(n_e)]
-        inc = sparse.csr_matrix((np.r_[-np.ones(n_e), np.ones(n_e)], (rows, np.r_[fr, to])), shape=(n_e, self.n_vertices))
+        inc = sparse.csr_matrix(
+            (np.r_[-np.ones(n_e), np.ones(n_e)], (rows, np.r_[fr, to])), shape=(n_e, self.n_vertices)
+        )
         inc_free = inc[:, 1:].tocsc()
         self._pos_rhs = inc_free.T.tocsr()
         self._pos_lu = self._factorise(inc_free.T @ inc_free)

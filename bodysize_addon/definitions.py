@@ -61,14 +61,19 @@ class Measurer:
             f = (t.vertices - tj[a]) @ axis / (axis @ axis)
             return part(name) & (f > -0.2) & (f < 1.2)
 
-        self.parts = {"torso": Mesh(t.edges, t.quads, part("torso", "leg.L", "leg.R")),
-                      "neck": Mesh(t.edges, t.quads, part("torso", "head")),
-                      "head": Mesh(t.edges, t.quads, part("head"))}
+        self.parts = {
+            "torso": Mesh(t.edges, t.quads, part("torso", "leg.L", "leg.R")),
+            "neck": Mesh(t.edges, t.quads, part("torso", "head")),
+            "head": Mesh(t.edges, t.quads, part("head")),
+        }
         for s in "LR":
             self.parts[f"leg.{s}"] = Mesh(t.edges, t.quads, part(f"leg.{s}"))
             self.parts[f"arm.{s}"] = Mesh(t.edges, t.quads, part(f"arm.{s}"))
-            for seg, limb, a, b in (("upperarm", "arm", "shoulder", "elbow"), ("forearm", "arm", "elbow", "wrist"),
-                                    ("shank", "leg", "knee", "ankle")):
+            for seg, limb, a, b in (
+                ("upperarm", "arm", "shoulder", "elbow"),
+                ("forearm", "arm", "elbow", "wrist"),
+                ("shank", "leg", "knee", "ankle"),
+            ):
                 self.parts[f"{seg}.{s}"] = Mesh(t.edges, t.quads, segment(f"{limb}.{s}", f"{a}.{s}", f"{b}.{s}"))
         self.mask = {
             name: np.isin(self.labels, [self.lm.part(p) for p in parts])
@@ -159,6 +164,7 @@ class Body:
 
     def side_distance(self, key: str, a: str, b: str) -> Gauge:
         """Mean straight distance between landmarks ``a.S`` and ``b.S`` over both sides."""
+
         def one(s):
             rows = sparse.vstack([vertex_row(self.V[f"{a}.{s}"]), vertex_row(self.V[f"{b}.{s}"])]).tocsr()
             return Gauge(key, "distance", rows)
@@ -218,9 +224,11 @@ class Body:
 
     def limb_girth(self, key, a, b, lo_hi, part, best) -> Gauge:
         """Mean over both sides of the swept extreme girth between joints ``a`` and ``b``."""
+
         def one(s):
-            sec, sel, axis = self.limb_sweep(self.J[f"{a}.{s}"], self.J[f"{b}.{s}"], lo_hi,
-                                             self.ms.parts[f"{part}.{s}"], best)
+            sec, sel, axis = self.limb_sweep(
+                self.J[f"{a}.{s}"], self.J[f"{b}.{s}"], lo_hi, self.ms.parts[f"{part}.{s}"], best
+            )
             return self.girth(key, sec, sel, axis)
 
         return both_sides(key, one("L"), one("R"))
@@ -309,8 +317,9 @@ def head_girth(b: Body) -> Gauge:
 
 def neck_base_girth(b: Body) -> Gauge:
     """Over suprasternale and cervicale; cut on the whole body (arm-labelled skin can be on its loop)."""
-    return b.tilted("neck_base_girth", b.V["suprasternale"], b.V["cervicale"], "full", b.ms.mask["neck"],
-                    NECK_HALF_WIDTH)
+    return b.tilted(
+        "neck_base_girth", b.V["suprasternale"], b.V["cervicale"], "full", b.ms.mask["neck"], NECK_HALF_WIDTH
+    )
 
 
 def chest_girth(b: Body) -> Gauge:
@@ -362,6 +371,7 @@ def forearm_girth(b: Body) -> Gauge:
 
 def wrist_girth(b: Body) -> Gauge:
     """Perpendicular to the forearm through the stylion."""
+
     def one(s):
         el, wr = b.J[f"elbow.{s}"], b.J[f"wrist.{s}"]
         axis = (wr - el) / np.linalg.norm(wr - el)

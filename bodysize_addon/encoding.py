@@ -188,8 +188,8 @@ def encode_many(vertices: np.ndarray, template: Template | None = None, dtype=np
     out = np.empty((len(v), len(tris), CODE_SIZE), dtype=dtype)
     step = max(1, _CHUNK_TRIANGLES // len(tris))
     for start in range(0, len(v), step):
-        chunk = _check_bodies(v[start:start + step], n_v, batch=True)
-        out[start:start + step] = _encode(chunk, tris, inv, nb)
+        chunk = _check_bodies(v[start : start + step], n_v, batch=True)
+        out[start : start + step] = _encode(chunk, tris, inv, nb)
     return out
 
 

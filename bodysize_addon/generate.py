@@ -101,9 +101,9 @@ class Generator:
     """
 
     def __init__(self, sex: str, shape_model=None, measurement_model="ansur", method: str = "gaussian"):
+        from .assets import default_model_path
         from .recovery import load_measurement_model
         from .shape_model import ShapeModel
-        from .assets import default_model_path
 
         self.sex = check_sex(sex)
         if shape_model is None or isinstance(shape_model, (str, Path)):
@@ -157,23 +157,32 @@ class Generator:
             # the ones refinement held fixed.  Refining again from the refined body (tapes
             # re-located there) settles it: a second pass is rare and a third rarer still.
             for _ in range(1 + EXTRA_REFINE_PASSES):
-                miss = [k for k in KEYS if abs(measured[k] - pred.values[k]) > slack[k] + (
-                    REFINE_TOLERANCE_MM if pred.source[k] == "input" else PREDICTED_OVERSHOOT_MM)]
+                miss = [
+                    k
+                    for k in KEYS
+                    if abs(measured[k] - pred.values[k])
+                    > slack[k] + (REFINE_TOLERANCE_MM if pred.source[k] == "input" else PREDICTED_OVERSHOOT_MM)
+                ]
                 if not miss:
                     break
                 vertices = place_on_floor(refine_body(vertices, dict(pred.values), weights, slack=slack))
                 measured = measure(vertices)
-            refined = {k: pred.source[k] == "input" or abs(measured[k] - pred.values[k]) >= PREDICTED_TOLERANCE_MM - 0.5
-                       for k in KEYS}
+            refined = {
+                k: pred.source[k] == "input" or abs(measured[k] - pred.values[k]) >= PREDICTED_TOLERANCE_MM - 0.5
+                for k in KEYS
+            }
             timings["refine"] = time.perf_counter() - t3
         timings["total"] = time.perf_counter() - t0
         warnings = []
         pl = pred.plausibility
         if pl.label != "typical":
-            warnings.append(f"{pl.label} combination of measurements (p = {pl.p:.3g}); "
-                            "the body extrapolates the training population")
-        return GeneratedBody(vertices, dict(pred.values), dict(pred.sd), dict(pred.source),
-                             measured, refined, pl, timings, warnings)
+            warnings.append(
+                f"{pl.label} combination of measurements (p = {pl.p:.3g}); "
+                "the body extrapolates the training population"
+            )
+        return GeneratedBody(
+            vertices, dict(pred.values), dict(pred.sd), dict(pred.source), measured, refined, pl, timings, warnings
+        )
 
 
 def read_measurement_set(path) -> tuple[dict, str | None]:

@@ -64,8 +64,12 @@ _CACHE: dict = {}
 def load_regressor(path: str | Path = REGRESSOR_FILE) -> JointRegressor:
     path = Path(path)
     if path not in _CACHE:
-        z = load_npz(path, "joint regressor", required=("names", "indices", "weights"),
-                     missing_hint=" (run `python -m bodysize_addon joints --build`)")
+        z = load_npz(
+            path,
+            "joint regressor",
+            required=("names", "indices", "weights"),
+            missing_hint=" (run `python -m bodysize_addon joints --build`)",
+        )
         _CACHE[path] = JointRegressor(z["names"], z["indices"], z["weights"])
     return _CACHE[path]
 

@@ -57,9 +57,22 @@ def _read_ply_vertices(path: Path) -> np.ndarray:
         if fmt == "ascii":
             rows = [fh.readline().split()[:3] for _ in range(n_vert)]
             return np.array(rows, dtype=np.float64)
-        types = {"float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
-                 "uchar": "u1", "uint8": "u1", "char": "i1", "int8": "i1", "short": "i2",
-                 "ushort": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4"}
+        types = {
+            "float": "f4",
+            "float32": "f4",
+            "double": "f8",
+            "float64": "f8",
+            "uchar": "u1",
+            "uint8": "u1",
+            "char": "i1",
+            "int8": "i1",
+            "short": "i2",
+            "ushort": "u2",
+            "int": "i4",
+            "int32": "i4",
+            "uint": "u4",
+            "uint32": "u4",
+        }
         order = {"binary_little_endian": "<", "binary_big_endian": ">"}.get(fmt)
         if order is None or any(t not in types for _, t in props):
             raise BodysizeError(f"{path}: unsupported PLY format {fmt!r}")

@@ -32,14 +32,12 @@ N(mu_g, S_gg), with its chi-square p-value on |g| degrees of freedom:
 
 from __future__ import annotations
 
-import json
 import os
-import sys
 import tempfile
 import zipfile
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
@@ -47,7 +45,7 @@ from scipy.stats import chi2
 
 from .assets import load_npz, measurement_model_path
 from .errors import BodysizeError
-from .keys import INDEX, KEYS, RANGES, SEXES, check_sex, check_values
+from .keys import INDEX, KEYS, RANGES, check_sex, check_values
 
 FORMAT_VERSION = 1
 METHODS = ("gaussian", "algorithm2", "linear")
@@ -98,8 +96,7 @@ class Prediction:
 
     def to_json(self) -> dict:
         """{key: {"value", "sd", "source"}} for all keys plus "plausibility"."""
-        out: dict = {k: {"value": self.values[k], "sd": self.sd[k], "source": self.source[k]}
-                     for k in KEYS}
+        out: dict = {k: {"value": self.values[k], "sd": self.sd[k], "source": self.source[k]} for k in KEYS}
         pl = self.plausibility
         out["plausibility"] = {"d2": pl.d2, "dof": pl.dof, "p": pl.p, "label": pl.label}
         return out
@@ -141,8 +138,9 @@ class MeasurementModel:
         mean = np.asarray(mean, dtype=np.float64)
         cov = np.asarray(cov, dtype=np.float64)
         if mean.shape != (N_KEYS,) or cov.shape != (N_KEYS, N_KEYS):
-            raise BodysizeError(f"measurement model needs mean (26,) and cov (26, 26), "
-                                f"got {mean.shape} and {cov.shape}")
+            raise BodysizeError(
+                f"measurement model needs mean (26,) and cov (26, 26), " f"got {mean.shape} and {cov.shape}"
+            )
         if not (np.isfinite(mean).all() and np.isfinite(cov).all()):
             raise BodysizeError("measurement model has non-finite mean or covariance")
         if not np.allclose(cov, cov.T, rtol=1e-10, atol=1e-8 * np.abs(cov).max()):
@@ -163,7 +161,7 @@ class MeasurementModel:
 
     # ------------------------------------------------------------ construction
     @classmethod
-    def fit(cls, rows, label: str = "") -> "MeasurementModel":
+    def fit(cls, rows, label: str = "") -> MeasurementModel:
         """Fit to ``rows``: (n, 26) float mm in KEYS order, n >= 28."""
         rows = np.asarray(rows, dtype=np.float64)
         if rows.ndim != 2 or rows.shape[1] != N_KEYS:
@@ -171,8 +169,7 @@ class MeasurementModel:
         if not np.isfinite(rows).all():
             raise BodysizeError("measurement rows contain NaN or infinite values")
         if rows.shape[0] < N_KEYS + 2:
-            raise BodysizeError(f"need at least {N_KEYS + 2} rows to fit a measurement model, "
-                                f"got {rows.shape[0]}")
+            raise BodysizeError(f"need at least {N_KEYS + 2} rows to fit a measurement model, " f"got {rows.shape[0]}")
         return cls(rows.mean(axis=0), np.cov(rows, rowvar=False), rows.shape[0], label)
 
     def to_arrays(self, prefix: str = "") -> dict[str, np.ndarray]:
@@ -187,22 +184,27 @@ class MeasurementModel:
         }
 
     @classmethod
-    def from_arrays(cls, arrays: Mapping[str, np.ndarray], prefix: str = "",
-                    name: str = "measurement model") -> "MeasurementModel":
+    def from_arrays(
+        cls, arrays: Mapping[str, np.ndarray], prefix: str = "", name: str = "measurement model"
+    ) -> MeasurementModel:
         """Inverse of :meth:`to_arrays`; ``name`` (e.g. the file) starts error messages."""
         try:
             if f"{prefix}format_version" not in arrays:
                 raise BodysizeError(f"{name}: not a measurement model (no {prefix}format_version entry)")
             version = int(np.asarray(arrays[f"{prefix}format_version"]))
             if version != FORMAT_VERSION:
-                raise BodysizeError(f"{name}: measurement model format version {version}, "
-                                    f"expected {FORMAT_VERSION}; rebuild it")
+                raise BodysizeError(
+                    f"{name}: measurement model format version {version}, " f"expected {FORMAT_VERSION}; rebuild it"
+                )
             keys = tuple(str(k) for k in np.asarray(arrays[f"{prefix}keys"]).ravel())
             if keys != KEYS:
                 raise BodysizeError(f"{name}: measurement keys differ from this version's 26 keys")
-            return cls(arrays[f"{prefix}mean"], arrays[f"{prefix}cov"],
-                       int(np.asarray(arrays[f"{prefix}n_samples"])),
-                       str(np.asarray(arrays[f"{prefix}label"])))
+            return cls(
+                arrays[f"{prefix}mean"],
+                arrays[f"{prefix}cov"],
+                int(np.asarray(arrays[f"{prefix}n_samples"])),
+                str(np.asarray(arrays[f"{prefix}label"])),
+            )
         except BodysizeError as exc:
             msg = str(exc)
             raise BodysizeError(msg if msg.startswith(f"{name}:") else f"{name}: {msg}") from None
@@ -225,7 +227,7 @@ class MeasurementModel:
         return path
 
     @classmethod
-    def load(cls, path: str | Path, prefix: str | None = None) -> "MeasurementModel":
+    def load(cls, path: str | Path, prefix: str | None = None) -> MeasurementModel:
         """Read a model saved by :meth:`save`, or embedded under ``prefix`` in another npz.
 
         With ``prefix=None`` a stand-alone model is tried first, then one
@@ -258,19 +260,24 @@ class MeasurementModel:
 
     def _gaussian_parts(self, g: np.ndarray):
         """Cholesky factor of S_gg and S_gg^-1 S_gm for given indices ``g``."""
+
         def build():
             m = np.setdiff1d(np.arange(N_KEYS), g)
             if g.size == 0:
                 return None, m, np.zeros((0, m.size))
             factor = cho_factor(self.cov[np.ix_(g, g)])
             return factor, m, cho_solve(factor, self.cov[np.ix_(g, m)])
+
         return self._cached(("gauss", g.tobytes()), build)
 
     def _residual_sd(self, g: np.ndarray, m: np.ndarray, coef: np.ndarray) -> np.ndarray:
         """SD of x_m - x_g @ coef over the training population: (m,) mm (ddof 1)."""
         s_gm = self.cov[np.ix_(g, m)]
-        var = (np.diag(self.cov)[m] - 2.0 * np.einsum("gm,gm->m", coef, s_gm)
-               + np.einsum("gm,gm->m", coef, self.cov[np.ix_(g, g)] @ coef))
+        var = (
+            np.diag(self.cov)[m]
+            - 2.0 * np.einsum("gm,gm->m", coef, s_gm)
+            + np.einsum("gm,gm->m", coef, self.cov[np.ix_(g, g)] @ coef)
+        )
         return np.sqrt(np.clip(var, 0.0, None))
 
     def _build_predictor(self, g: np.ndarray, method: str) -> _Predictor:
@@ -393,8 +400,10 @@ def load_measurement_model(sex: str, source: str | Path = "ansur") -> Measuremen
     if source == "ansur":
         path = ansur_model_path(sex)
         if not path.is_file():
-            raise BodysizeError(f"ANSUR measurement model missing: {path} "
-                                f"(rebuild with `python -m bodysize_addon measurement-models`)")
+            raise BodysizeError(
+                f"ANSUR measurement model missing: {path} "
+                f"(rebuild with `python -m bodysize_addon measurement-models`)"
+            )
         return MeasurementModel.load(path, prefix="")
     if source == "population":
         path = measurement_model_path(sex, "population")

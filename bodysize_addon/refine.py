@@ -43,7 +43,13 @@ from scipy.sparse.linalg import splu
 from .definitions import get_measurer
 from .errors import BodysizeError
 from .gauges import (
-    gauge_gradient, height_value_grad, hull_value_grad, leaf_value_grad, leaves, polyline_value_grad, vertex_rows,
+    gauge_gradient,
+    height_value_grad,
+    hull_value_grad,
+    leaf_value_grad,
+    leaves,
+    polyline_value_grad,
+    vertex_rows,
 )
 from .geometry import back_tape, plane_basis
 from .keys import KEYS
@@ -97,8 +103,7 @@ class Refiner:
         self.R = sparse.vstack(blocks).tocsr()
         self.A = (self.R.T @ self.R + EPS * sparse.identity(N_VERTICES)).tocsc()
         # symmetric positive definite: a symmetric ordering keeps the factor small
-        self._lu = splu(self.A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                        options={"SymmetricMode": True})
+        self._lu = splu(self.A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
         self._green = OrderedDict()  # vertex -> A^-1 e_vertex (13380,)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
@@ -271,8 +276,9 @@ def _terms(keys, gauges, x):
                 c = lm.candidates["buttock"]
                 c = c[c != top]
                 axis = get_measurer().align(x)[1][1]  # the aligned frame's y (posterior) in the body's frame
-                hinges.append(_Term(n_t + hinge_rows, 1.0, "hinge", vertex_rows(np.r_[top, c]),
-                                    axis=axis, margin=HINGE_MARGIN_MM))
+                hinges.append(
+                    _Term(n_t + hinge_rows, 1.0, "hinge", vertex_rows(np.r_[top, c]), axis=axis, margin=HINGE_MARGIN_MM)
+                )
                 hinge_rows += len(c)
     terms += hinges
     start = 0
@@ -353,8 +359,6 @@ def _stretch_fields(leaves: list[_Leaf], z: np.ndarray) -> np.ndarray:
     return out
 
 
-
-
 def _field_dense(field) -> np.ndarray:
     """(13380, 3) gradient field of a (landmark dict, rest) split."""
     at, rest = field
@@ -366,6 +370,70 @@ def _field_dense(field) -> np.ndarray:
 
 def _sparse_cols(img: np.ndarray) -> sparse.csc_matrix:
     return sparse.csc_matrix(img)
+
+
+class _RoundProblem:
+    """One round's least-squares problem over the basis coefficients z (d = raw T z, mm).
+
+    Residuals: weighted gauge misses (dead-zoned by ``band``), hinge violations,
+    and z itself (the smoothness energy is |z|^2 in this basis).
+    """
+
+    def __init__(self, terms, n_t, n_hinge, x0, raw, T, t, sw, band):
+        nb = raw.shape[1]
+        self.terms, self.n_t, self.t, self.sw, self.band = terms, n_t, t, sw, band
+        P_all = sparse.vstack([tm.P for tm in terms]).tocsr()
+        self.p0 = P_all @ x0  # (Np, 3) metres
+        self.Q = ((P_all @ raw.reshape(N_VERTICES, -1)).reshape(-1, nb)) @ T  # (3 Np, nz) mm per unit z
+        self.n_rows = n_t + n_hinge
+        # sparse row-summation pattern: the gradient entries of each term sum into its row
+        self.rows_of = np.concatenate(
+            [np.full(3 * (tm.sl.stop - tm.sl.start), tm.row) for tm in terms if tm.kind != "hinge"]
+        )
+        self.gauge_pts = 3 * sum(tm.sl.stop - tm.sl.start for tm in terms if tm.kind != "hinge")
+        self.hinges = [tm for tm in terms if tm.kind == "hinge"]
+        self.cache = {}
+
+    def gauges_at(self, z):
+        """(values (n_rows,) mm, Jacobian (n_rows, nz)) of the gauge rows and hinge rows at z."""
+        # least_squares asks for residuals and Jacobian at the same z: evaluate once
+        cache, Q, gauge_pts, n_rows = self.cache, self.Q, self.gauge_pts, self.n_rows
+        if cache.get("z") is not None and np.array_equal(cache["z"], z):
+            return cache["out"]
+        pts = self.p0 + 1e-3 * (Q @ z).reshape(-1, 3)
+        vals = np.zeros(n_rows)
+        gflat = np.zeros(gauge_pts)
+        off = 0
+        for tm in self.terms:
+            if tm.kind == "hinge":
+                continue
+            val, G = tm.value_grad(pts[tm.sl])
+            vals[tm.row] += tm.factor * val
+            gflat[off : off + G.size] = tm.factor * G.ravel()
+            off += G.size
+        S = sparse.csr_matrix((gflat, (self.rows_of, np.arange(gauge_pts))), shape=(n_rows, gauge_pts))
+        jac = np.asarray(S @ Q[:gauge_pts])
+        for tm in self.hinges:
+            s = pts[tm.sl] @ tm.axis
+            r = np.arange(tm.row, tm.row + len(s) - 1)
+            vals[r] = (s[1:] - s[0]) * 1000.0 + tm.margin
+            Qa = np.einsum("pcn,c->pn", Q[3 * tm.sl.start : 3 * tm.sl.stop].reshape(-1, 3, Q.shape[1]), tm.axis)
+            jac[r] = Qa[1:] - Qa[0]
+        cache["z"], cache["out"] = z.copy(), (vals, jac)
+        return vals, jac
+
+    def fun(self, z):
+        n_t, wh = self.n_t, math.sqrt(HINGE_WEIGHT)
+        vals = self.gauges_at(z)[0]
+        return np.concatenate(
+            [self.sw * _dead_zone(vals[:n_t] - self.t, self.band)[0], wh * np.maximum(vals[n_t:], 0.0), z]
+        )
+
+    def jac(self, z):
+        n_t, wh = self.n_t, math.sqrt(HINGE_WEIGHT)
+        vals, J = self.gauges_at(z)
+        gate = np.r_[self.sw * _dead_zone(vals[:n_t] - self.t, self.band)[1], wh * (vals[n_t:] > 0.0)]
+        return np.vstack([gate[:, None] * J, np.eye(len(z))])
 
 
 def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, slack=None):
@@ -435,70 +503,41 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
         c_pad = np.r_[c, np.zeros(nb - len(c))]
         z0 = T.T @ (M @ c_pad)  # previous solution in the new basis (exact: it lies in the span)
 
-        P_all = sparse.vstack([tm.P for tm in terms]).tocsr()
-        p0 = P_all @ x0  # (Np, 3) metres
-        Q = ((P_all @ raw.reshape(N_VERTICES, -1)).reshape(-1, nb)) @ T  # (3 Np, nz) mm per unit z
-        n_rows = n_t + n_hinge
-        # sparse row-summation pattern: the gradient entries of each term sum into its row
-        rows_of = np.concatenate([np.full(3 * (tm.sl.stop - tm.sl.start), tm.row) for tm in terms
-                                  if tm.kind != "hinge"])
-        gauge_pts = 3 * sum(tm.sl.stop - tm.sl.start for tm in terms if tm.kind != "hinge")
-        hinges = [tm for tm in terms if tm.kind == "hinge"]
-        cache = {}
-
-        def gauges_at(z):
-            # least_squares asks for residuals and Jacobian at the same z: evaluate once
-            if cache.get("z") is not None and np.array_equal(cache["z"], z):
-                return cache["out"]
-            pts = p0 + 1e-3 * (Q @ z).reshape(-1, 3)
-            vals = np.zeros(n_rows)
-            gflat = np.zeros(gauge_pts)
-            off = 0
-            for tm in terms:
-                if tm.kind == "hinge":
-                    continue
-                val, G = tm.value_grad(pts[tm.sl])
-                vals[tm.row] += tm.factor * val
-                gflat[off:off + G.size] = tm.factor * G.ravel()
-                off += G.size
-            S = sparse.csr_matrix((gflat, (rows_of, np.arange(gauge_pts))), shape=(n_rows, gauge_pts))
-            jac = np.asarray(S @ Q[:gauge_pts])
-            for tm in hinges:
-                s = pts[tm.sl] @ tm.axis
-                r = np.arange(tm.row, tm.row + len(s) - 1)
-                vals[r] = (s[1:] - s[0]) * 1000.0 + tm.margin
-                Qa = np.einsum("pcn,c->pn", Q[3 * tm.sl.start:3 * tm.sl.stop].reshape(-1, 3, Q.shape[1]), tm.axis)
-                jac[r] = Qa[1:] - Qa[0]
-            cache["z"], cache["out"] = z.copy(), (vals, jac)
-            return vals, jac
-
-        wh = math.sqrt(HINGE_WEIGHT)
-
-        def fun(z):
-            vals = gauges_at(z)[0]
-            return np.concatenate([sw * _dead_zone(vals[:n_t] - t, band)[0], wh * np.maximum(vals[n_t:], 0.0), z])
-
-        def jac(z):
-            vals, J = gauges_at(z)
-            gate = np.r_[sw * _dead_zone(vals[:n_t] - t, band)[1], wh * (vals[n_t:] > 0.0)]
-            return np.vstack([gate[:, None] * J, np.eye(len(z))])
+        problem = _RoundProblem(terms, n_t, n_hinge, x0, raw, T, t, sw, band)
 
         t0 = time.perf_counter()
-        sol = least_squares(fun, z0, jac=jac, method="trf", x_scale="jac",
-                            tr_solver=TR_SOLVER if len(z0) > 1 else "exact",
-                            ftol=FTOL, xtol=FTOL, gtol=FTOL, max_nfev=100)
+        sol = least_squares(
+            problem.fun,
+            z0,
+            jac=problem.jac,
+            method="trf",
+            x_scale="jac",
+            tr_solver=TR_SOLVER if len(z0) > 1 else "exact",
+            ftol=FTOL,
+            xtol=FTOL,
+            gtol=FTOL,
+            max_nfev=100,
+        )
         stats["lsq_s"] += time.perf_counter() - t0
         stats["nfev"] += sol.nfev
         stats["rounds"] = rnd + 1
         c = T @ sol.x
         d = (raw @ c).reshape(N_VERTICES, 3)
-        predicted = gauges_at(sol.x)[0][:n_t]
+        predicted = problem.gauges_at(sol.x)[0][:n_t]
     return d, gauges
 
 
-def refine(vertices, targets: dict, weights: dict | None = None, *, energy: str = "smooth",
-           max_rounds: int = MAX_ROUNDS, tol_mm: float = TOL_MM,
-           slack: dict | None = None, info: dict | None = None) -> np.ndarray:
+def refine(
+    vertices,
+    targets: dict,
+    weights: dict | None = None,
+    *,
+    energy: str = "smooth",
+    max_rounds: int = MAX_ROUNDS,
+    tol_mm: float = TOL_MM,
+    slack: dict | None = None,
+    info: dict | None = None,
+) -> np.ndarray:
     """Deform a body so that its measurements approach ``targets``.
 
     vertices: (13380, 3) float metres.  targets: {key: mm}; weights: {key: w >= 0}
@@ -537,7 +576,15 @@ def refine(vertices, targets: dict, weights: dict | None = None, *, energy: str 
         vals = np.array([gauge_gradient(g, out)[0] for g in gauges])
         fit = float(np.sum(w * (vals - t) ** 2))
         smooth = refiner.energy_of(d)
-        info.update(stats, keys=keys, residual_mm=dict(zip(keys, vals - t)), fit_energy=fit,
-                    smooth_energy=smooth, energy=fit + smooth, setup_s=t1 - start,
-                    locate_s=stats["locate_s"] + t2 - t1, total_s=time.perf_counter() - start)
+        info.update(
+            stats,
+            keys=keys,
+            residual_mm=dict(zip(keys, vals - t)),
+            fit_energy=fit,
+            smooth_energy=smooth,
+            energy=fit + smooth,
+            setup_s=t1 - start,
+            locate_s=stats["locate_s"] + t2 - t1,
+            total_s=time.perf_counter() - start,
+        )
     return out

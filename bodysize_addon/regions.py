@@ -19,27 +19,49 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+
 from .assets import REGIONS_FILE, load_npz
 from .errors import BodysizeError
-from .template import N_VERTICES, Template, load_template
+from .template import N_VERTICES, Template
 
 REGION_NAMES = (
-    "head_neck", "chest", "abdomen", "pelvis",
-    "upper_arm.L", "upper_arm.R", "forearm.L", "forearm.R", "hand.L", "hand.R",
-    "thigh.L", "thigh.R", "shank.L", "shank.R", "foot.L", "foot.R",
+    "head_neck",
+    "chest",
+    "abdomen",
+    "pelvis",
+    "upper_arm.L",
+    "upper_arm.R",
+    "forearm.L",
+    "forearm.R",
+    "hand.L",
+    "hand.R",
+    "thigh.L",
+    "thigh.R",
+    "shank.L",
+    "shank.R",
+    "foot.L",
+    "foot.R",
 )
 N_REGIONS = len(REGION_NAMES)
 INDEX = {name: i for i, name in enumerate(REGION_NAMES)}
 
 # Pairs of regions that share a cut (and so an overlap band).
 ADJACENT = (
-    ("head_neck", "chest"), ("chest", "abdomen"), ("abdomen", "pelvis"),
-    ("chest", "upper_arm.L"), ("chest", "upper_arm.R"),
-    ("upper_arm.L", "forearm.L"), ("upper_arm.R", "forearm.R"),
-    ("forearm.L", "hand.L"), ("forearm.R", "hand.R"),
-    ("pelvis", "thigh.L"), ("pelvis", "thigh.R"),
-    ("thigh.L", "shank.L"), ("thigh.R", "shank.R"),
-    ("shank.L", "foot.L"), ("shank.R", "foot.R"),
+    ("head_neck", "chest"),
+    ("chest", "abdomen"),
+    ("abdomen", "pelvis"),
+    ("chest", "upper_arm.L"),
+    ("chest", "upper_arm.R"),
+    ("upper_arm.L", "forearm.L"),
+    ("upper_arm.R", "forearm.R"),
+    ("forearm.L", "hand.L"),
+    ("forearm.R", "hand.R"),
+    ("pelvis", "thigh.L"),
+    ("pelvis", "thigh.R"),
+    ("thigh.L", "shank.L"),
+    ("thigh.R", "shank.R"),
+    ("shank.L", "foot.L"),
+    ("shank.R", "foot.R"),
 )
 
 # Edge rings on each side of a cut that belong to both regions: 2 + 2 rings
@@ -98,8 +120,12 @@ class Regions:
 
 
 def _from_npz(path: Path) -> Regions:
-    z = load_npz(path, "bodysize regions file", required=("names", "membership", "weights", "label"),
-                 missing_hint=" (run 'python -m bodysize_addon regions --build')")
+    z = load_npz(
+        path,
+        "bodysize regions file",
+        required=("names", "membership", "weights", "label"),
+        missing_hint=" (run 'python -m bodysize_addon regions --build')",
+    )
     names = tuple(str(s) for s in z["names"])
     r = Regions(
         names=names,
@@ -110,7 +136,9 @@ def _from_npz(path: Path) -> Regions:
     if names != REGION_NAMES:
         raise BodysizeError(f"regions file {path} has regions {names}, expected {REGION_NAMES}")
     if r.membership.shape != (N_VERTICES, N_REGIONS) or r.weights.shape != r.membership.shape:
-        raise BodysizeError(f"regions file {path} has membership {r.membership.shape}, expected ({N_VERTICES}, {N_REGIONS})")
+        raise BodysizeError(
+            f"regions file {path} has membership {r.membership.shape}, expected ({N_VERTICES}, {N_REGIONS})"
+        )
     return r
 
 

@@ -32,8 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .assets import RIG_NAMES, load_npz, rig_path
+from .assets import load_npz, rig_path
 from .errors import BodysizeError
+
 N_BODY = 13380
 
 
@@ -76,9 +77,18 @@ _CACHE: dict = {}
 def load_rig(name: str) -> Rig:
     path = rig_file(name)
     if path not in _CACHE:
-        fields = ("parents", "rolls", "use_connect", "end_indices", "end_weights", "weight_bone",
-                  "weight_vertex", "weight_value")
-        z = load_npz(path, "rig asset", required=("names", *fields),
-                     missing_hint=" (run `python -m bodysize_addon rig --build`)")
+        fields = (
+            "parents",
+            "rolls",
+            "use_connect",
+            "end_indices",
+            "end_weights",
+            "weight_bone",
+            "weight_vertex",
+            "weight_value",
+        )
+        z = load_npz(
+            path, "rig asset", required=("names", *fields), missing_hint=" (run `python -m bodysize_addon rig --build`)"
+        )
         _CACHE[path] = Rig(name=name, names=tuple(str(s) for s in z["names"]), **{k: z[k] for k in fields})
     return _CACHE[path]

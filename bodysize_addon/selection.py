@@ -48,8 +48,9 @@ class SelectedRegression:
         return F @ self.B + self.b0
 
 
-def group_lasso(F: np.ndarray, W: np.ndarray, lam: float, B0: np.ndarray | None = None,
-                n_iter: int = 500, tol: float = 1e-7) -> np.ndarray:
+def group_lasso(
+    F: np.ndarray, W: np.ndarray, lam: float, B0: np.ndarray | None = None, n_iter: int = 500, tol: float = 1e-7
+) -> np.ndarray:
     """Group-lasso coefficients (p, k) for centred F (n, p) and centred W (n, k).
 
     FISTA with step 1/L, L = largest eigenvalue of F^T F / n; the proximal step
@@ -97,8 +98,7 @@ def _lambda_path(F: np.ndarray, W: np.ndarray, n_lams: int) -> np.ndarray:
     return lam_max * np.logspace(0, -3, n_lams)
 
 
-def fit_selected(F: np.ndarray, W: np.ndarray, n_lams: int = 16, folds: int = 5,
-                 seed: int = 0) -> SelectedRegression:
+def fit_selected(F: np.ndarray, W: np.ndarray, n_lams: int = 16, folds: int = 5, seed: int = 0) -> SelectedRegression:
     """Group lasso path + K-fold CV (1-SE rule) + OLS refit on the kept rows."""
     F = np.asarray(F, dtype=np.float64)
     W = np.asarray(W, dtype=np.float64)

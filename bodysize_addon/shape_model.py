@@ -146,7 +146,7 @@ class ShapeModel:
         return path
 
     @classmethod
-    def load(cls, path: str | Path) -> "ShapeModel":
+    def load(cls, path: str | Path) -> ShapeModel:
         path = Path(path)
         a = load_npz(path, "shape model", missing_hint=" (run 'make model')")
         if str(a.get("kind", "")) != "bodysize-shape-model":
@@ -222,9 +222,15 @@ def _fitted_directions(F: np.ndarray, W: np.ndarray) -> np.ndarray:
     return vec[:, :rank]
 
 
-def train_shape_model(sex: str, codes: np.ndarray, measurements: np.ndarray,
-                      region_triangles: list[tuple[str, np.ndarray]], progress=None,
-                      explained: float = EXPLAINED_VARIANCE, seed: int = 0) -> ShapeModel:
+def train_shape_model(
+    sex: str,
+    codes: np.ndarray,
+    measurements: np.ndarray,
+    region_triangles: list[tuple[str, np.ndarray]],
+    progress=None,
+    explained: float = EXPLAINED_VARIANCE,
+    seed: int = 0,
+) -> ShapeModel:
     """Fit per-region PCA and selected regressions.
 
     codes: (n, 26756, 15) float32 of the training bodies; measurements: (n, 26)
@@ -250,6 +256,8 @@ def train_shape_model(sex: str, codes: np.ndarray, measurements: np.ndarray,
         regions.append(RegionModel(name, np.asarray(tris), offset, basis, reg.B, reg.kept, frac))
         if progress:
             kept = ", ".join(k for k, keep in zip(KEYS, reg.kept) if keep)
-            progress(f"region {name}: {len(tris)} triangles, {len(frac)} components "
-                     f"({frac.sum():.4f} of variance), rank {rank}, keeps {int(reg.kept.sum())}: {kept}")
+            progress(
+                f"region {name}: {len(tris)} triangles, {len(frac)} components "
+                f"({frac.sum():.4f} of variance), rank {rank}, keeps {int(reg.kept.sum())}: {kept}"
+            )
     return ShapeModel(sex=sex, f_mean=f_mean, f_sd=f_sd, regions=regions, n_triangles=codes.shape[1])

@@ -65,8 +65,9 @@ def read_population(path) -> tuple[np.ndarray, str, int]:
     return v, check_sex(str(z["sex"])), int(z["seed"])
 
 
-def train_from_meshes(sex: str, mesh_paths, measurements_csv=None, *, progress=None, cancel=None,
-                      trained_in: str = "blender"):
+def train_from_meshes(
+    sex: str, mesh_paths, measurements_csv=None, *, progress=None, cancel=None, trained_in: str = "blender"
+):
     """Train a ShapeModel (not saved) from meshes in the template topology.
 
     mesh_paths: at least ``MIN_MESHES`` OBJ/PLY files (vertices in metres);
@@ -131,8 +132,13 @@ def train_from_meshes(sex: str, mesh_paths, measurements_csv=None, *, progress=N
         # too few meshes for a 26 x 26 covariance: embed the ANSUR II statistics instead
         mm = load_measurement_model(sex, "ansur")
     model.measurement_arrays = mm.to_arrays(prefix="mm_")
-    model.meta = {"meshes": folder, "n_train": n, "measurement_model": mm.label,
-                  "train_seconds": round(time.perf_counter() - t0, 1), "trained_in": trained_in}
+    model.meta = {
+        "meshes": folder,
+        "n_train": n,
+        "measurement_model": mm.label,
+        "train_seconds": round(time.perf_counter() - t0, 1),
+        "trained_in": trained_in,
+    }
     say(0.97, "trained")
     return model
 

@@ -29,8 +29,7 @@ class _GlobalPCA:
     def __init__(self, codes: np.ndarray, measurements: np.ndarray):
         n, t, c = codes.shape
         self.shape = (t, c)
-        self.mean, self.components, self.explained = pca(
-            codes.reshape(n, -1), GLOBAL_EXPLAINED, GLOBAL_MAX_COMPONENTS)
+        self.mean, self.components, self.explained = pca(codes.reshape(n, -1), GLOBAL_EXPLAINED, GLOBAL_MAX_COMPONENTS)
         self.W = (codes.reshape(n, -1) - self.mean) @ self.components.T
         m = np.asarray(measurements, dtype=np.float64)
         self.f_mean, self.f_sd = m.mean(axis=0), m.std(axis=0, ddof=1)
@@ -69,8 +68,7 @@ class GlobalGP(_GlobalPCA):
         Y = (W - self.w_mean) / self.w_sd
         d = F.shape[1]
         x0 = np.concatenate([np.log(np.full(d, 3.0)), [0.0, np.log(0.1)]])
-        res = optimize.minimize(self._nll, x0, args=(F, Y), jac=True, method="L-BFGS-B",
-                                options={"maxiter": 80})
+        res = optimize.minimize(self._nll, x0, args=(F, Y), jac=True, method="L-BFGS-B", options={"maxiter": 80})
         self.log_params = res.x
         ell, sf2, sn2 = self._unpack(res.x)
         K = self._kernel(F / ell, F / ell, sf2) + sn2 * np.eye(len(F))
@@ -105,7 +103,7 @@ class GlobalGP(_GlobalPCA):
         Q = alpha @ alpha.T - k * linalg.cho_solve(cho, np.eye(n))
         grad = np.empty_like(p)
         for j in range(len(ell)):
-            D = (Fs[:, j:j + 1] - Fs[:, j:j + 1].T) ** 2
+            D = (Fs[:, j : j + 1] - Fs[:, j : j + 1].T) ** 2
             grad[j] = -0.5 * (Q * (Kf * D)).sum()
         grad[-2] = -0.5 * (Q * (2 * Kf)).sum()
         grad[-1] = -0.5 * np.trace(Q) * 2 * (sn2 - 1e-6)

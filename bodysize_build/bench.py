@@ -75,9 +75,24 @@ def bench_training(sex: str) -> dict:
         return {}
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "bodysize_addon", "train", "--sex", sex, "--population", str(pop),
-                        "--out", os.path.join(tmp, "m.npz")], cwd=ROOT, check=True,
-                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "bodysize_addon",
+                "train",
+                "--sex",
+                sex,
+                "--population",
+                str(pop),
+                "--out",
+                os.path.join(tmp, "m.npz"),
+            ],
+            cwd=ROOT,
+            check=True,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         wall = time.perf_counter() - t
     peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     return {"train_s": wall, "train_peak_mb": peak_kb / 1024}
@@ -116,7 +131,7 @@ def run(repeats: int = 15, train: bool = True, out: Path = DOCS / "performance.m
     lines += [
         "",
         "Targets (issue 3): generate without refinement <= 100 ms, with refinement <= 500 ms; training",
-        "1,000+ bodies of one sex <= 10 min within 8 GB. \"generate\" includes re-measuring the result for",
+        '1,000+ bodies of one sex <= 10 min within 8 GB. "generate" includes re-measuring the result for',
         "its report (one measure). Where refinement time goes: docs/refinement.md.",
     ]
     text = "\n".join(lines) + "\n"

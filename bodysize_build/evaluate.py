@@ -71,27 +71,36 @@ def shape_errors(gen: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
 
 def _row(name, err, rel, haus, pv):
     return {
-        "method": name, "mean": float(err.mean()), "sd": float(err.std()), "max": float(err.max()),
-        "min": float(err.min()), "rel": float(rel.mean()), "per_key_max": float(err.max(axis=0).max()),
-        "haus_mean": float(np.mean(haus)), "haus_max": float(np.max(haus)), "vertex_mean": float(np.mean(pv)),
+        "method": name,
+        "mean": float(err.mean()),
+        "sd": float(err.std()),
+        "max": float(err.max()),
+        "min": float(err.min()),
+        "rel": float(rel.mean()),
+        "per_key_max": float(err.max(axis=0).max()),
+        "haus_mean": float(np.mean(haus)),
+        "haus_max": float(np.max(haus)),
+        "vertex_mean": float(np.mean(pv)),
         "given_within_2mm": float((err <= 2.0).mean()),
     }
 
 
 def evaluate_sex(sex: str, quick: bool, progress) -> dict:
     from bodysize_addon.ansur import split_indices
-    from .baselines import GlobalGP, GlobalLinear
+    from bodysize_addon.assets import default_model_path
     from bodysize_addon.encoding import encode_many
     from bodysize_addon.generate import Generator, place_on_floor, shared_decoder
     from bodysize_addon.measure import measure
     from bodysize_addon.shape_model import ShapeModel
-    from bodysize_addon.assets import default_model_path
     from bodysize_addon.training import measure_all
+
+    from .baselines import GlobalGP, GlobalLinear
 
     model = ShapeModel.load(default_model_path(sex))
     pop = population_for(model, sex, progress)
-    train_idx, test_idx = split_indices(len(pop), seed=int(model.meta["split_seed"]),
-                                        test_fraction=float(model.meta["test_fraction"]))
+    train_idx, test_idx = split_indices(
+        len(pop), seed=int(model.meta["split_seed"]), test_fraction=float(model.meta["test_fraction"])
+    )
     if quick:
         test_idx = test_idx[:12]
     n_base = 250 if quick else len(train_idx)
@@ -152,13 +161,27 @@ def evaluate_sex(sex: str, quick: bool, progress) -> dict:
     rows_a = read_ansur(sex)
     tr, te = split_indices(len(rows_a), seed=0, test_fraction=0.1)
     fig_ansur = evaluate_recovery(rows_a[tr], rows_a[te], n_given=range(1, 11), trials=trials, seed=0)
-    regions = [{"name": r.name, "triangles": int(len(r.triangles)), "components": int(len(r.explained)),
-                "explained": float(r.explained.sum()), "rank": int(r.basis.shape[0]),
-                "kept": [k for k, keep in zip(KEYS, r.kept) if keep]} for r in model.regions]
+    regions = [
+        {
+            "name": r.name,
+            "triangles": int(len(r.triangles)),
+            "components": int(len(r.explained)),
+            "explained": float(r.explained.sum()),
+            "rank": int(r.basis.shape[0]),
+            "kept": [k for k, keep in zip(KEYS, r.kept) if keep],
+        }
+        for r in model.regions
+    ]
     return {
-        "regions": regions, "model_mb": default_model_path(sex).stat().st_size / 1e6,
-        "sex": sex, "n_test": int(len(test_idx)), "n_train": int(len(train_idx)), "n_baseline_train": int(n_base),
-        "table1": rows, "per_key_mean": per_key, "per_key_max": per_key_max,
+        "regions": regions,
+        "model_mb": default_model_path(sex).stat().st_size / 1e6,
+        "sex": sex,
+        "n_test": int(len(test_idx)),
+        "n_train": int(len(train_idx)),
+        "n_baseline_train": int(n_base),
+        "table1": rows,
+        "per_key_mean": per_key,
+        "per_key_max": per_key_max,
         "generate_ms_median": 1000 * float(np.median(timings)),
         "figure4": {
             "population": {f"{m}:{k}": v for (m, k), v in fig_pop.items()},
@@ -182,34 +205,63 @@ def write_markdown(results: list[dict], path: Path, command: str) -> None:
         "",
     ]
     for r in results:
-        lines += [f"## {r['sex']} ({r['n_test']} test bodies; block model trained on {r['n_train']},"
-                  f" baselines on {r['n_baseline_train']})", "",
-                  "**Table 1** — absolute error of the 26 measurements of the generated bodies (mm):", "",
-                  "| method | mean | SD | max | min | mean relative % | within 2 mm |",
-                  "|---|---:|---:|---:|---:|---:|---:|"]
+        lines += [
+            f"## {r['sex']} ({r['n_test']} test bodies; block model trained on {r['n_train']},"
+            f" baselines on {r['n_baseline_train']})",
+            "",
+            "**Table 1** — absolute error of the 26 measurements of the generated bodies (mm):",
+            "",
+            "| method | mean | SD | max | min | mean relative % | within 2 mm |",
+            "|---|---:|---:|---:|---:|---:|---:|",
+        ]
         for row in r["table1"]:
-            lines.append(f"| {row['method']} | {row['mean']:.2f} | {row['sd']:.2f} | {row['max']:.2f} |"
-                         f" {row['min']:.3f} | {row['rel']:.3f} | {100 * row['given_within_2mm']:.1f} % |")
-        lines += ["", "**Table 2** — shape error against the test body:", "",
-                  "| method | relative Hausdorff mean % | max % | mean vertex distance mm |", "|---|---:|---:|---:|"]
+            lines.append(
+                f"| {row['method']} | {row['mean']:.2f} | {row['sd']:.2f} | {row['max']:.2f} |"
+                f" {row['min']:.3f} | {row['rel']:.3f} | {100 * row['given_within_2mm']:.1f} % |"
+            )
+        lines += [
+            "",
+            "**Table 2** — shape error against the test body:",
+            "",
+            "| method | relative Hausdorff mean % | max % | mean vertex distance mm |",
+            "|---|---:|---:|---:|",
+        ]
         for row in r["table1"]:
-            lines.append(f"| {row['method']} | {row['haus_mean']:.2f} | {row['haus_max']:.2f} | {row['vertex_mean']:.1f} |")
-        lines += ["", "Per-measurement mean / max absolute error with refinement (mm):", "",
-                  "| key | mean | max |", "|---|---:|---:|"]
+            lines.append(
+                f"| {row['method']} | {row['haus_mean']:.2f} | {row['haus_max']:.2f} | {row['vertex_mean']:.1f} |"
+            )
+        lines += [
+            "",
+            "Per-measurement mean / max absolute error with refinement (mm):",
+            "",
+            "| key | mean | max |",
+            "|---|---:|---:|",
+        ]
         for k in KEYS:
             lines.append(f"| {k} | {r['per_key_mean'][k]:.2f} | {r['per_key_max'][k]:.2f} |")
-        lines += ["", f"Median generate time with refinement: {r['generate_ms_median']:.0f} ms.", "",
-                  f"Block model ({r['model_mb']:.1f} MB): per region the PCA components kept (explained variance"
-                  " 99.95 %, at most 120), the rank of the stored map, and the measurements the regression keeps"
-                  " (group lasso, 1-SE rule; see docs/method.md):", "",
-                  "| region | triangles | components | explained | rank | kept | dropped |", "|---|---:|---:|---:|---:|---:|---|"]
+        lines += [
+            "",
+            f"Median generate time with refinement: {r['generate_ms_median']:.0f} ms.",
+            "",
+            f"Block model ({r['model_mb']:.1f} MB): per region the PCA components kept (explained variance"
+            " 99.95 %, at most 120), the rank of the stored map, and the measurements the regression keeps"
+            " (group lasso, 1-SE rule; see docs/method.md):",
+            "",
+            "| region | triangles | components | explained | rank | kept | dropped |",
+            "|---|---:|---:|---:|---:|---:|---|",
+        ]
         for g in r["regions"]:
             dropped = [k for k in KEYS if k not in g["kept"]]
-            lines.append(f"| {g['name']} | {g['triangles']} | {g['components']} | {100 * g['explained']:.2f} % |"
-                         f" {g['rank']} | {len(g['kept'])} | {', '.join(dropped) or '—'} |")
-        lines += ["",
-                  f"**Figure 4** — mean absolute error (mm) of the non-given measurements, {r['trials']} random"
-                  " choices per count (`docs/img/figure4_" + r["sex"] + ".png`):", ""]
+            lines.append(
+                f"| {g['name']} | {g['triangles']} | {g['components']} | {100 * g['explained']:.2f} % |"
+                f" {g['rank']} | {len(g['kept'])} | {', '.join(dropped) or '—'} |"
+            )
+        lines += [
+            "",
+            f"**Figure 4** — mean absolute error (mm) of the non-given measurements, {r['trials']} random"
+            " choices per count (`docs/img/figure4_" + r["sex"] + ".png`):",
+            "",
+        ]
         head = "| data | method | " + " | ".join(str(k) for k in range(1, 11)) + " |"
         lines += [head, "|---|---|" + "---:|" * 10]
         for data in ("population", "ansur"):
@@ -227,12 +279,18 @@ def plot_figure4(result: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-    names = {"algorithm2": "Algorithm 2 (paper)", "linear": "linear regression",
-             "gaussian": "conditional Gaussian", "mean": "mean only"}
+    names = {
+        "algorithm2": "Algorithm 2 (paper)",
+        "linear": "linear regression",
+        "gaussian": "conditional Gaussian",
+        "mean": "mean only",
+    }
     for ax, data in zip(axes, ("population", "ansur")):
         for m, style in zip(names, ("o-", "s--", "^-", ":")):
             ax.plot(range(1, 11), [result["figure4"][data][f"{m}:{k}"] for k in range(1, 11)], style, label=names[m])
-        ax.set_title(f"{result['sex']}: {'population test split' if data == 'population' else 'ANSUR II held-out 10 %'}")
+        ax.set_title(
+            f"{result['sex']}: {'population test split' if data == 'population' else 'ANSUR II held-out 10 %'}"
+        )
         ax.set_xlabel("number of given measurements")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("mean absolute error of the others (mm)")

@@ -2,7 +2,8 @@
 
 Per joint: NNLS over the ``POOL`` nearest vertices of the mean body to choose
 the support, then the K largest weights refitted to sum to one, on both sexes'
-training populations; rig helper vertices are fitted on the base mesh alone.
+training populations
+rig helper vertices are fitted on the base mesh alone.
 See :mod:`bodysize_addon.joints` for the method and the run-time reader.
 """
 
@@ -37,8 +38,9 @@ HELPER_RIDGE = 0.001
 HELPER_TOL = 0.005  # m
 
 
-def _fit_population(mean_body: np.ndarray, mean_joint: np.ndarray, bodies: np.ndarray,
-                    joints: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+def _fit_population(
+    mean_body: np.ndarray, mean_joint: np.ndarray, bodies: np.ndarray, joints: np.ndarray, k: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Fit one joint: bodies (N, 13380, 3), joints (N, 3) -> indices (k,), weights (k,)."""
     pool = np.argsort(np.linalg.norm(mean_body - mean_joint, axis=1))[:POOL]
     # a subsample of the bodies is enough to choose the support
@@ -54,7 +56,8 @@ def _nnls_sum1(cand: np.ndarray, joints: np.ndarray, ridge: float = 0.0) -> np.n
     rows = [cand.transpose(0, 2, 1).reshape(-1, m), np.full((1, m), SUM_WEIGHT)]
     rhs = [joints.reshape(-1), [SUM_WEIGHT]]
     if ridge:
-        rows.append(ridge * np.eye(m)); rhs.append(np.zeros(m))
+        rows.append(ridge * np.eye(m))
+        rhs.append(np.zeros(m))
     w, _ = nnls(np.vstack(rows), np.concatenate(rhs), maxiter=50 * m)
     # the penalty row leaves the sum ~1e-3 off; exact 1 makes J translation equivariant
     return w / w.sum()
@@ -101,41 +104,54 @@ def build(populations: dict, k: int = K_NEAREST, seed: int = 0, progress=print) 
         if pop.joint_names != names:
             raise BodysizeError(f"{sex} population has different joint names")
         tr, te = split_indices(len(pop.vertices), seed=seed)
-        train_v.append(pop.vertices[tr]); train_j.append(pop.joints[tr])
-        test_v.append(pop.vertices[te]); test_j.append(pop.joints[te])
+        train_v.append(pop.vertices[tr])
+        train_j.append(pop.joints[tr])
+        test_v.append(pop.vertices[te])
+        test_j.append(pop.joints[te])
     train_v = np.concatenate(train_v).astype(np.float64)
     train_j = np.concatenate(train_j).astype(np.float64)
     mean_body, mean_joints = train_v.mean(0), train_j.mean(0)
 
     indices, weights = [], []
-    for j, name in enumerate(names):
+    for j in range(len(names)):
         idx, w = _fit_population(mean_body, mean_joints[j], train_v, train_j[:, j], k)
-        indices.append(idx); weights.append(w)
+        indices.append(idx)
+        weights.append(w)
     n_joint = len(names)
 
     base = read_base_obj()["vertices"]
     helpers = rig_helper_vertices()
     for h in helpers:
         idx, w = _fit_helper(base[:N_BODY], base[h], k)
-        indices.append(idx); weights.append(w)
+        indices.append(idx)
+        weights.append(w)
     reg = JointRegressor(list(names) + [f"vertex-{h}" for h in helpers], np.array(indices), np.array(weights))
 
     test_v = np.concatenate(test_v).astype(np.float64)
     test_j = np.concatenate(test_j).astype(np.float64)
     err = np.linalg.norm(reg(test_v)[:, :n_joint] - test_j, axis=-1) * 1000.0  # (N_test, J) mm
     helper_err = np.linalg.norm(reg(base[:N_BODY])[n_joint:] - base[helpers], axis=-1) * 1000.0
-    stats = {"names": list(names), "mean_mm": err.mean(0).tolist(), "max_mm": err.max(0).tolist(),
-             "n_test": int(len(test_v)), "k": k, "helper_fit_max_mm": float(helper_err.max(initial=0.0)),
-             "n_helpers": len(helpers)}
-    progress(f"joint regressor: {n_joint} joints + {len(helpers)} helper vertices, K={k}; held-out "
-             f"mean {err.mean():.2f} mm, worst joint mean {err.mean(0).max():.2f} mm, max {err.max():.2f} mm")
+    stats = {
+        "names": list(names),
+        "mean_mm": err.mean(0).tolist(),
+        "max_mm": err.max(0).tolist(),
+        "n_test": int(len(test_v)),
+        "k": k,
+        "helper_fit_max_mm": float(helper_err.max(initial=0.0)),
+        "n_helpers": len(helpers),
+    }
+    progress(
+        f"joint regressor: {n_joint} joints + {len(helpers)} helper vertices, K={k}; held-out "
+        f"mean {err.mean():.2f} mm, worst joint mean {err.mean(0).max():.2f} mm, max {err.max():.2f} mm"
+    )
     return reg, stats
 
 
 def save_regressor(reg: JointRegressor, path: str | Path = REGRESSOR_FILE) -> Path:
     path = Path(path)
-    np.savez_compressed(path, names=np.array(reg.names), indices=reg.indices.astype(np.int32),
-                        weights=reg.weights.astype(np.float64))
+    np.savez_compressed(
+        path, names=np.array(reg.names), indices=reg.indices.astype(np.int32), weights=reg.weights.astype(np.float64)
+    )
     return path
 
 

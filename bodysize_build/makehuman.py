@@ -76,8 +76,7 @@ def read_base_obj() -> dict:
         "uvs": np.array(uvs, dtype=np.float64),
     }
     out["groups"] = {
-        name: (np.array(f, dtype=np.int64), np.array(t, dtype=np.int64))
-        for name, (f, t) in groups.items()
+        name: (np.array(f, dtype=np.int64), np.array(t, dtype=np.int64)) for name, (f, t) in groups.items()
     }
     return out
 

@@ -15,8 +15,7 @@ from bodysize_addon.keys import SEXES
 from bodysize_addon.recovery import MeasurementModel
 
 
-def build_ansur_models(data_dir: str | Path | None = None,
-                       out_dir: str | Path | None = None) -> dict[str, Path]:
+def build_ansur_models(data_dir: str | Path | None = None, out_dir: str | Path | None = None) -> dict[str, Path]:
     """Fit both sexes' models on all ANSUR II rows and save them; returns {sex: path}."""
     out_dir = Path(out_dir) if out_dir is not None else ASSETS
     written = {}

@@ -40,10 +40,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import makehuman
 from bodysize_addon.assets import load_npz
 from bodysize_addon.errors import BodysizeError
 from bodysize_addon.keys import check_sex
+
+from . import makehuman
 
 N_BODY = makehuman.N_BODY_VERTICES
 
@@ -64,8 +65,19 @@ WEIGHT_BETA = {"female": (2.0, 1.1), "male": (2.0, 1.1)}
 _MIN_AGE, _MID_AGE, _MAX_AGE = 1.0, 25.0, 90.0
 
 RACES = ("african", "asian", "caucasian")
-MACRO_NAMES = ("gender", "age", "muscle", "weight", "height", "proportions",
-               "african", "asian", "caucasian", "cupsize", "firmness")
+MACRO_NAMES = (
+    "gender",
+    "age",
+    "muscle",
+    "weight",
+    "height",
+    "proportions",
+    "african",
+    "asian",
+    "caucasian",
+    "cupsize",
+    "firmness",
+)
 
 # Local modifiers: (name, positive target, negative target, (lo, hi) female,
 # (lo, hi) male).  "{side}" expands to l- and r-, both weighted alike.  Values
@@ -80,15 +92,51 @@ LOCAL_MODIFIERS = (
     ("torso-scale-vert", "torso/torso-scale-vert-incr", "torso/torso-scale-vert-decr", (-0.2, 0.2), (-0.2, 0.2)),
     ("torso-vshape", "torso/torso-vshape-incr", "torso/torso-vshape-decr", (-0.3, 0.3), (-0.5, 0.5)),
     ("torso-muscle-dorsi", "torso/torso-muscle-dorsi-incr", "torso/torso-muscle-dorsi-decr", (-0.3, 0.3), (-0.4, 0.4)),
-    ("torso-muscle-pectoral", "torso/torso-muscle-pectoral-incr", "torso/torso-muscle-pectoral-decr", (-0.3, 0.3), (-0.4, 0.4)),
+    (
+        "torso-muscle-pectoral",
+        "torso/torso-muscle-pectoral-incr",
+        "torso/torso-muscle-pectoral-decr",
+        (-0.3, 0.3),
+        (-0.4, 0.4),
+    ),
     ("measure-bust-circ", "torso/measure-bust-circ-incr", "torso/measure-bust-circ-decr", (-0.4, 0.8), (-0.4, 0.8)),
-    ("measure-underbust-circ", "torso/measure-underbust-circ-incr", "torso/measure-underbust-circ-decr", (-0.4, 0.4), (-0.4, 0.4)),
+    (
+        "measure-underbust-circ",
+        "torso/measure-underbust-circ-incr",
+        "torso/measure-underbust-circ-decr",
+        (-0.4, 0.4),
+        (-0.4, 0.4),
+    ),
     ("measure-waist-circ", "torso/measure-waist-circ-incr", "torso/measure-waist-circ-decr", (-0.2, 1.0), (-0.3, 1.0)),
     ("measure-hips-circ", "torso/measure-hips-circ-incr", "torso/measure-hips-circ-decr", (-0.3, 0.6), (-0.3, 0.5)),
-    ("measure-napetowaist-dist", "torso/measure-napetowaist-dist-incr", "torso/measure-napetowaist-dist-decr", (-0.4, 0.4), (-0.4, 0.4)),
-    ("measure-waisttohip-dist", "torso/measure-waisttohip-dist-incr", "torso/measure-waisttohip-dist-decr", (-0.4, 0.4), (-0.4, 0.4)),
-    ("measure-shoulder-dist", "torso/measure-shoulder-dist-incr", "torso/measure-shoulder-dist-decr", (-0.1, 0.9), (-0.1, 1.0)),
-    ("measure-frontchest-dist", "torso/measure-frontchest-dist-incr", "torso/measure-frontchest-dist-decr", (-0.3, 0.3), (-0.3, 0.3)),
+    (
+        "measure-napetowaist-dist",
+        "torso/measure-napetowaist-dist-incr",
+        "torso/measure-napetowaist-dist-decr",
+        (-0.4, 0.4),
+        (-0.4, 0.4),
+    ),
+    (
+        "measure-waisttohip-dist",
+        "torso/measure-waisttohip-dist-incr",
+        "torso/measure-waisttohip-dist-decr",
+        (-0.4, 0.4),
+        (-0.4, 0.4),
+    ),
+    (
+        "measure-shoulder-dist",
+        "torso/measure-shoulder-dist-incr",
+        "torso/measure-shoulder-dist-decr",
+        (-0.1, 0.9),
+        (-0.1, 1.0),
+    ),
+    (
+        "measure-frontchest-dist",
+        "torso/measure-frontchest-dist-incr",
+        "torso/measure-frontchest-dist-decr",
+        (-0.3, 0.3),
+        (-0.3, 0.3),
+    ),
     ("hip-scale-horiz", "hip/hip-scale-horiz-incr", "hip/hip-scale-horiz-decr", (-0.7, 0.1), (-0.6, 0.2)),
     ("hip-scale-depth", "hip/hip-scale-depth-incr", "hip/hip-scale-depth-decr", (-0.1, 0.7), (-0.1, 0.6)),
     ("hip-scale-vert", "hip/hip-scale-vert-incr", "hip/hip-scale-vert-decr", (-0.2, 0.2), (-0.2, 0.2)),
@@ -97,7 +145,13 @@ LOCAL_MODIFIERS = (
     ("buttocks-volume", "buttocks/buttocks-volume-incr", "buttocks/buttocks-volume-decr", (-0.2, 0.8), (-0.2, 0.6)),
     ("breast-dist", "breast/breast-dist-incr", "breast/breast-dist-decr", (-0.3, 0.3), (-0.15, 0.15)),
     ("breast-point", "breast/breast-point-incr", "breast/breast-point-decr", (-0.3, 0.3), (-0.15, 0.15)),
-    ("breast-volume-vert", "breast/breast-volume-vert-up", "breast/breast-volume-vert-down", (-0.3, 0.3), (-0.15, 0.15)),
+    (
+        "breast-volume-vert",
+        "breast/breast-volume-vert-up",
+        "breast/breast-volume-vert-down",
+        (-0.3, 0.3),
+        (-0.15, 0.15),
+    ),
     ("measure-neck-circ", "neck/measure-neck-circ-incr", "neck/measure-neck-circ-decr", (-0.15, 0.45), (-0.4, 0.2)),
     ("measure-neck-height", "neck/measure-neck-height-incr", "neck/measure-neck-height-decr", (-0.3, 0.3), (-0.3, 0.3)),
     ("neck-scale-horiz", "neck/neck-scale-horiz-incr", "neck/neck-scale-horiz-decr", (-0.2, 0.2), (-0.2, 0.2)),
@@ -106,25 +160,84 @@ LOCAL_MODIFIERS = (
     ("head-scale-depth", "head/head-scale-depth-incr", "head/head-scale-depth-decr", (-0.1, 0.7), (-0.2, 0.6)),
     ("head-scale-vert", "head/head-scale-vert-incr", "head/head-scale-vert-decr", (-0.2, 0.2), (-0.2, 0.2)),
     ("head-fat", "head/head-fat-incr", "head/head-fat-decr", (-0.3, 0.3), (-0.3, 0.3)),
-    ("measure-upperarm-length", "arms/measure-upperarm-length-incr", "arms/measure-upperarm-length-decr", (-0.2, 0.8), (-0.2, 0.8)),
-    ("measure-lowerarm-length", "arms/measure-lowerarm-length-incr", "arms/measure-lowerarm-length-decr", (-0.1, 0.9), (-0.1, 0.9)),
-    ("measure-upperarm-circ", "arms/measure-upperarm-circ-incr", "arms/measure-upperarm-circ-decr", (-0.2, 1.0), (-0.2, 1.0)),
+    (
+        "measure-upperarm-length",
+        "arms/measure-upperarm-length-incr",
+        "arms/measure-upperarm-length-decr",
+        (-0.2, 0.8),
+        (-0.2, 0.8),
+    ),
+    (
+        "measure-lowerarm-length",
+        "arms/measure-lowerarm-length-incr",
+        "arms/measure-lowerarm-length-decr",
+        (-0.1, 0.9),
+        (-0.1, 0.9),
+    ),
+    (
+        "measure-upperarm-circ",
+        "arms/measure-upperarm-circ-incr",
+        "arms/measure-upperarm-circ-decr",
+        (-0.2, 1.0),
+        (-0.2, 1.0),
+    ),
     ("upperarm-fat", "arms/{side}-upperarm-fat-incr", "arms/{side}-upperarm-fat-decr", (-0.4, 0.4), (-0.4, 0.4)),
     ("lowerarm-fat", "arms/{side}-lowerarm-fat-incr", "arms/{side}-lowerarm-fat-decr", (-0.2, 0.6), (-0.2, 0.6)),
-    ("upperarm-muscle", "arms/{side}-upperarm-muscle-incr", "arms/{side}-upperarm-muscle-decr", (-0.3, 0.5), (-0.2, 0.8)),
-    ("lowerarm-muscle", "arms/{side}-lowerarm-muscle-incr", "arms/{side}-lowerarm-muscle-decr", (-0.2, 1.0), (-0.1, 1.0)),
-    ("upperarm-shoulder-muscle", "arms/{side}-upperarm-shoulder-muscle-incr",
-     "arms/{side}-upperarm-shoulder-muscle-decr", (-0.3, 0.3), (-0.4, 0.4)),
+    (
+        "upperarm-muscle",
+        "arms/{side}-upperarm-muscle-incr",
+        "arms/{side}-upperarm-muscle-decr",
+        (-0.3, 0.5),
+        (-0.2, 0.8),
+    ),
+    (
+        "lowerarm-muscle",
+        "arms/{side}-lowerarm-muscle-incr",
+        "arms/{side}-lowerarm-muscle-decr",
+        (-0.2, 1.0),
+        (-0.1, 1.0),
+    ),
+    (
+        "upperarm-shoulder-muscle",
+        "arms/{side}-upperarm-shoulder-muscle-incr",
+        "arms/{side}-upperarm-shoulder-muscle-decr",
+        (-0.3, 0.3),
+        (-0.4, 0.4),
+    ),
     ("measure-wrist-circ", "hands/measure-wrist-circ-incr", "hands/measure-wrist-circ-decr", (-0.2, 0.3), (-0.1, 0.4)),
     ("measure-thigh-circ", "legs/measure-thigh-circ-incr", "legs/measure-thigh-circ-decr", (-0.3, 1.0), (-0.3, 1.0)),
     ("measure-calf-circ", "legs/measure-calf-circ-incr", "legs/measure-calf-circ-decr", (-0.2, 0.8), (-0.3, 0.6)),
     ("measure-knee-circ", "legs/measure-knee-circ-incr", "legs/measure-knee-circ-decr", (-0.3, 0.3), (-0.3, 0.3)),
-    ("measure-upperleg-height", "legs/measure-upperleg-height-incr", "legs/measure-upperleg-height-decr", (-0.4, 0.4), (-0.4, 0.4)),
-    ("measure-lowerleg-height", "legs/measure-lowerleg-height-incr", "legs/measure-lowerleg-height-decr", (-0.8, 0.1), (-1.0, 0.0)),
+    (
+        "measure-upperleg-height",
+        "legs/measure-upperleg-height-incr",
+        "legs/measure-upperleg-height-decr",
+        (-0.4, 0.4),
+        (-0.4, 0.4),
+    ),
+    (
+        "measure-lowerleg-height",
+        "legs/measure-lowerleg-height-incr",
+        "legs/measure-lowerleg-height-decr",
+        (-0.8, 0.1),
+        (-1.0, 0.0),
+    ),
     ("upperleg-fat", "legs/{side}-upperleg-fat-incr", "legs/{side}-upperleg-fat-decr", (-0.3, 0.9), (-0.3, 0.9)),
     ("lowerleg-fat", "legs/{side}-lowerleg-fat-incr", "legs/{side}-lowerleg-fat-decr", (-0.4, 0.4), (-0.4, 0.4)),
-    ("upperleg-muscle", "legs/{side}-upperleg-muscle-incr", "legs/{side}-upperleg-muscle-decr", (-0.3, 0.3), (-0.3, 0.3)),
-    ("lowerleg-muscle", "legs/{side}-lowerleg-muscle-incr", "legs/{side}-lowerleg-muscle-decr", (-0.3, 0.3), (-0.3, 0.3)),
+    (
+        "upperleg-muscle",
+        "legs/{side}-upperleg-muscle-incr",
+        "legs/{side}-upperleg-muscle-decr",
+        (-0.3, 0.3),
+        (-0.3, 0.3),
+    ),
+    (
+        "lowerleg-muscle",
+        "legs/{side}-lowerleg-muscle-incr",
+        "legs/{side}-lowerleg-muscle-decr",
+        (-0.3, 0.3),
+        (-0.3, 0.3),
+    ),
     ("measure-ankle-circ", "feet/measure-ankle-circ-incr", "feet/measure-ankle-circ-decr", (-0.2, 0.6), (-0.3, 0.4)),
 )
 PARAM_NAMES = MACRO_NAMES + tuple(m[0] for m in LOCAL_MODIFIERS)
@@ -324,7 +437,7 @@ def _build_matrix(progress) -> dict[str, np.ndarray]:
     joints = np.zeros((len(rows), len(joint_names) * 3), np.float32)
     keep = np.ones(len(rows), bool)
     done = 0
-    for r, (name, files, _comps) in enumerate(rows):
+    for r, (_name, files, _comps) in enumerate(rows):
         offsets = np.zeros((n_all, 3))
         for rel in files:
             if not (root / f"{rel}.target.gz").is_file():
@@ -469,8 +582,9 @@ def _local_rows(names: tuple[str, ...]) -> dict[int, tuple[str, float]]:
     return {r: by_name[n] for r, n in enumerate(names) if n in by_name}
 
 
-def target_weights(matrix: TargetMatrix, p: dict[str, np.ndarray], macro: dict,
-                   unit_height: str | None = None) -> np.ndarray:
+def target_weights(
+    matrix: TargetMatrix, p: dict[str, np.ndarray], macro: dict, unit_height: str | None = None
+) -> np.ndarray:
     """(N, R) float32 weight of every matrix row for the modifier values ``p``.
 
     Macro rows get the product of their categories' weights, local rows
@@ -499,8 +613,9 @@ def _extent(z: np.ndarray) -> np.ndarray:
     return z.max(axis=1) - z.min(axis=1)
 
 
-def solve_height(matrix: TargetMatrix, body_z: np.ndarray, p: dict[str, np.ndarray],
-                 statures_mm: np.ndarray, macro: dict) -> np.ndarray:
+def solve_height(
+    matrix: TargetMatrix, body_z: np.ndarray, p: dict[str, np.ndarray], statures_mm: np.ndarray, macro: dict
+) -> np.ndarray:
     """MakeHuman height value (N,) in [0, 1] giving each body the wanted stature.
 
     The body is z0 + t * d with t = |2 height - 1| and d the maxheight
@@ -514,9 +629,11 @@ def solve_height(matrix: TargetMatrix, body_z: np.ndarray, p: dict[str, np.ndarr
     s0 = _extent(z0)
     goal = np.asarray(statures_mm, np.float64) / 1000.0
     up = goal >= s0
-    d = np.where(up[:, None],
-                 target_weights(matrix, p0, macro, "maxheight") @ body_z,
-                 target_weights(matrix, p0, macro, "minheight") @ body_z)
+    d = np.where(
+        up[:, None],
+        target_weights(matrix, p0, macro, "maxheight") @ body_z,
+        target_weights(matrix, p0, macro, "minheight") @ body_z,
+    )
     s1 = _extent(z0 + d)
     t = np.clip((goal - s0) / np.where(np.abs(s1 - s0) > 1e-9, s1 - s0, 1e-9), 0.0, 1.0)
     rows = np.arange(len(t))
@@ -561,8 +678,16 @@ def synthesise(sex: str, n: int, seed: int, progress=None) -> Population:
         joints[sl] = j - shift
         progress(f"synthesised {sl.stop}/{n} {sex} bodies")
     params = np.column_stack([p[k] for k in PARAM_NAMES]).astype(np.float32)
-    return Population(vertices=verts, params=params, param_names=PARAM_NAMES, sex=sex, seed=int(seed),
-                      ages=ages.astype(np.float32), joint_names=matrix.joint_names, joints=joints)
+    return Population(
+        vertices=verts,
+        params=params,
+        param_names=PARAM_NAMES,
+        sex=sex,
+        seed=int(seed),
+        ages=ages.astype(np.float32),
+        joint_names=matrix.joint_names,
+        joints=joints,
+    )
 
 
 # --------------------------------------------------------------------------- files
@@ -616,9 +741,14 @@ def load_population(path: str | Path) -> Population:
     if not np.all(np.isfinite(v)):
         raise BodysizeError(f"{path}: vertices contain non-finite values")
     return Population(
-        vertices=v, params=params, param_names=tuple(str(s) for s in d["param_names"]),
-        sex=check_sex(str(d["sex"])), seed=int(d["seed"]), ages=ages,
-        joint_names=tuple(str(s) for s in d["joint_names"]), joints=joints,
+        vertices=v,
+        params=params,
+        param_names=tuple(str(s) for s in d["param_names"]),
+        sex=check_sex(str(d["sex"])),
+        seed=int(d["seed"]),
+        ages=ages,
+        joint_names=tuple(str(s) for s in d["joint_names"]),
+        joints=joints,
     )
 
 
@@ -644,6 +774,8 @@ def run_cli(args) -> int:
     dt = time.perf_counter() - t0
     save_population(pop, out)
     s = pop.statures
-    progress(f"{args.n} bodies in {dt:.2f} s ({args.n / dt:.0f} bodies/s); "
-             f"stature {s.mean():.0f} +- {s.std(ddof=1) if args.n > 1 else 0.0:.0f} mm; wrote {out}")
+    progress(
+        f"{args.n} bodies in {dt:.2f} s ({args.n / dt:.0f} bodies/s); "
+        f"stature {s.mean():.0f} +- {s.std(ddof=1) if args.n > 1 else 0.0:.0f} mm; wrote {out}"
+    )
     return 0

@@ -17,8 +17,9 @@ from bodysize_addon.keys import KEYS, SEXES
 from bodysize_addon.recovery import METHODS, N_KEYS, MeasurementModel
 
 
-def evaluate_recovery(train, test, n_given=(1, 2, 4, 6, 10), trials: int = 100,
-                      seed: int = 0, methods=METHODS) -> dict[tuple[str, int], float]:
+def evaluate_recovery(
+    train, test, n_given=(1, 2, 4, 6, 10), trials: int = 100, seed: int = 0, methods=METHODS
+) -> dict[tuple[str, int], float]:
     """Mean absolute error (mm) of the non-given measurements on ``test`` rows.
 
     The model is fitted on ``train`` ((n, 26) mm); for each k in ``n_given``,
@@ -44,11 +45,16 @@ def evaluate_recovery(train, test, n_given=(1, 2, 4, 6, 10), trials: int = 100,
     return {key: total / trials for key, total in sums.items()}
 
 
-def recovery_report(data_dir: str | Path | None = None, n_given=(1, 2, 4, 6, 10),
-                    trials: int = 100, seed: int = 0) -> str:
+def recovery_report(
+    data_dir: str | Path | None = None, n_given=(1, 2, 4, 6, 10), trials: int = 100, seed: int = 0
+) -> str:
     """Markdown table of :func:`evaluate_recovery` on ANSUR II's held-out 10 % per sex."""
-    names = {"mean": "mean only", "algorithm2": "Algorithm 2", "linear": "linear regression",
-             "gaussian": "conditional Gaussian"}
+    names = {
+        "mean": "mean only",
+        "algorithm2": "Algorithm 2",
+        "linear": "linear regression",
+        "gaussian": "conditional Gaussian",
+    }
     lines = []
     for sex in SEXES:
         rows = read_ansur(sex, data_dir)
@@ -58,9 +64,6 @@ def recovery_report(data_dir: str | Path | None = None, n_given=(1, 2, 4, 6, 10)
         lines.append("| method | " + " | ".join(f"{k} given" for k in n_given) + " |")
         lines.append("|---|" + "---:|" * len(n_given))
         for method in ("mean", "algorithm2", "linear", "gaussian"):
-            lines.append(f"| {names[method]} | "
-                         + " | ".join(f"{mae[(method, k)]:.1f}" for k in n_given) + " |")
+            lines.append(f"| {names[method]} | " + " | ".join(f"{mae[(method, k)]:.1f}" for k in n_given) + " |")
         lines.append("")
     return "\n".join(lines)
-
-

@@ -19,7 +19,12 @@ from scipy.sparse import csgraph
 from bodysize_addon.assets import REGIONS_FILE
 from bodysize_addon.errors import BodysizeError
 from bodysize_addon.regions import (
-    ADJACENT, BAND_RINGS, INDEX, MIRROR_REGION, N_REGIONS, REGION_NAMES, load_regions, triangle_membership,
+    ADJACENT,
+    BAND_RINGS,
+    INDEX,
+    MIRROR_REGION,
+    N_REGIONS,
+    REGION_NAMES,
 )
 from bodysize_addon.template import Template, load_template
 
@@ -37,6 +42,7 @@ _ADJ = np.zeros((N_REGIONS, N_REGIONS), dtype=bool)
 for _a, _b in ADJACENT:
     _ADJ[INDEX[_a], INDEX[_b]] = _ADJ[INDEX[_b], INDEX[_a]] = True
 
+
 def _unit(v) -> np.ndarray:
     v = np.asarray(v, dtype=np.float64)
     return v / np.linalg.norm(v)
@@ -46,7 +52,7 @@ def _joints() -> dict[str, np.ndarray]:
     """Joint centres {name without 'joint-': (3,) metres} from MakeHuman's joint cubes."""
     verts = mh.read_base_obj()["vertices"]
     return {
-        name[len("joint-"):]: verts[idx].mean(axis=0)
+        name[len("joint-") :]: verts[idx].mean(axis=0)
         for name, idx in mh.read_vertex_groups().items()
         if name.startswith("joint-") and len(idx)
     }

@@ -24,6 +24,7 @@ from . import makehuman
 
 def _end_combination(end: dict, reg, bone: str) -> dict[int, float]:
     """One bone end of the JSON -> {body vertex: weight} (weights sum to 1)."""
+
     def point(name: str) -> dict[int, float]:
         r = reg.index(name)
         return {int(i): float(w) for i, w in zip(reg.indices[r], reg.weights[r]) if w > 0}
@@ -75,15 +76,17 @@ def convert(rig_json: dict, weights_json: dict, reg, reserved=()) -> dict[str, n
     wts = np.zeros((len(names), 2, m), np.float64)
     for b, pair in enumerate(combos):
         for e, c in enumerate(pair):
-            idx[b, e, :len(c)] = list(c)
-            wts[b, e, :len(c)] = list(c.values())
+            idx[b, e, : len(c)] = list(c)
+            wts[b, e, : len(c)] = list(c.values())
     wb, wv, ww = [], [], []
     for bone, pairs in weights_json["weights"].items():
         if bone not in pos:
             raise BodysizeError(f"weights name bone {bone!r} that the rig does not have")
         arr = np.asarray(pairs, dtype=np.float64).reshape(-1, 2)
         keep = arr[:, 0] < N_BODY  # helper geometry is not part of the body mesh
-        wb.append(np.full(keep.sum(), pos[bone])); wv.append(arr[keep, 0]); ww.append(arr[keep, 1])
+        wb.append(np.full(keep.sum(), pos[bone]))
+        wv.append(arr[keep, 0])
+        ww.append(arr[keep, 1])
     return {
         "names": np.array([bone_name(n, reserved) for n in names]),
         "parents": parents.astype(np.int32),
@@ -114,9 +117,11 @@ def build_rigs(progress=print) -> list[Path]:
         # frame check: the JSON's default positions (MPFB2, Blender frame) vs ours on the template
         ref = np.array([[rig_json[n][e]["default_position"] for e in ("head", "tail")] for n in sorted(rig_json)])
         dev = np.linalg.norm(np.stack([heads, tails], 1) - ref, axis=-1)
-        progress(f"wrote {path}: {len(rig.names)} bones, {len(rig.weight_value)} weights; "
-                 f"template ends vs JSON default_position: median {np.median(dev) * 1000:.1f} mm, "
-                 f"max {dev.max() * 1000:.1f} mm")
+        progress(
+            f"wrote {path}: {len(rig.names)} bones, {len(rig.weight_value)} weights; "
+            f"template ends vs JSON default_position: median {np.median(dev) * 1000:.1f} mm, "
+            f"max {dev.max() * 1000:.1f} mm"
+        )
         out.append(path)
     return out
 

@@ -49,7 +49,6 @@ def write_template(path: Path = TEMPLATE_FILE) -> Path:
     return path
 
 
-
 def run_cli(args) -> int:
     """``template --out FILE``."""
     path = write_template(Path(args.out))

@@ -61,21 +61,24 @@ def load_extension():
 
 def script_args(argv: list[str]) -> list[str]:
     """The arguments after ``--`` (Blender's own arguments come before it)."""
-    return argv[argv.index("--") + 1:] if "--" in argv else []
+    return argv[argv.index("--") + 1 :] if "--" in argv else []
 
 
 def parse_args(args: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="batch_generate.py",
-        description="One bodysize body per CSV row, exported with Blender's exporters. "
-                    "Arguments go after '--'.",
+        description="One bodysize body per CSV row, exported with Blender's exporters. " "Arguments go after '--'.",
     )
     parser.add_argument("--csv", required=True, type=Path, help="CSV with columns id, sex and measurement keys (mm)")
     parser.add_argument("--out-dir", required=True, type=Path, help="output directory (created if missing)")
     parser.add_argument("--format", default="glb", choices=sorted(FORMATS), help="export format (default glb)")
     parser.add_argument("--no-refine", action="store_true", help="skip the refinement step (faster, less exact)")
-    parser.add_argument("--rig", default="default", choices=("default", "game_engine", "none"),
-                        help="skeleton and skin weights (default: MakeHuman's default rig; none: mesh only)")
+    parser.add_argument(
+        "--rig",
+        default="default",
+        choices=("default", "game_engine", "none"),
+        help="skeleton and skin weights (default: MakeHuman's default rig; none: mesh only)",
+    )
     return parser.parse_args(args)
 
 
@@ -90,8 +93,10 @@ def read_rows(path: Path, keys) -> list[dict]:
             columns = [c.strip() for c in header]
             unknown = [c for c in columns if c not in ("id", "sex") and c not in keys]
             if unknown:
-                raise UsageError(f"{path}: unknown column(s) {', '.join(map(repr, unknown))}; "
-                                 f"expected id, sex and measurement keys ({', '.join(keys)})")
+                raise UsageError(
+                    f"{path}: unknown column(s) {', '.join(map(repr, unknown))}; "
+                    f"expected id, sex and measurement keys ({', '.join(keys)})"
+                )
             if "sex" not in columns:
                 raise UsageError(f"{path}: no 'sex' column")
             if len(set(columns)) != len(columns):
@@ -144,7 +149,14 @@ def clear_scene() -> None:
     """Remove every object (and the mesh/curve data they leave unused)."""
     for obj in list(bpy.data.objects):
         bpy.data.objects.remove(obj)
-    for coll in (bpy.data.meshes, bpy.data.armatures, bpy.data.curves, bpy.data.cameras, bpy.data.lights, bpy.data.materials):
+    for coll in (
+        bpy.data.meshes,
+        bpy.data.armatures,
+        bpy.data.curves,
+        bpy.data.cameras,
+        bpy.data.lights,
+        bpy.data.materials,
+    ):
         for block in list(coll):
             if block.users == 0:
                 coll.remove(block)
@@ -168,11 +180,13 @@ def export(path: Path, fmt: str) -> None:
     p = str(path)
     if fmt == "glb":
         # extras: the measurement set (custom property "bodysize") travels with the file.
-        result = bpy.ops.export_scene.gltf(filepath=p, export_format="GLB", use_selection=False,
-                                           export_extras=True, export_materials="NONE")
+        result = bpy.ops.export_scene.gltf(
+            filepath=p, export_format="GLB", use_selection=False, export_extras=True, export_materials="NONE"
+        )
     elif fmt == "fbx":
-        result = bpy.ops.export_scene.fbx(filepath=p, use_selection=False, object_types={"MESH", "ARMATURE"},
-                                          add_leaf_bones=False)
+        result = bpy.ops.export_scene.fbx(
+            filepath=p, use_selection=False, object_types={"MESH", "ARMATURE"}, add_leaf_bones=False
+        )
     elif fmt == "obj":
         result = bpy.ops.wm.obj_export(filepath=p, export_selected_objects=False, export_materials=False)
     elif fmt == "blend":
@@ -187,8 +201,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         import scipy  # noqa: F401  (Blender has numpy but not scipy: the extension bundles it as a wheel)
     except ImportError:
-        raise UsageError("scipy is not importable: install the bodysize extension in this Blender first "
-                         "(its bundled scipy wheel is set up on start-up), see docs/batch.md") from None
+        raise UsageError(
+            "scipy is not importable: install the bodysize extension in this Blender first "
+            "(its bundled scipy wheel is set up on start-up), see docs/batch.md"
+        ) from None
     ext = load_extension()
     from importlib import import_module
 
@@ -211,9 +227,11 @@ def run(args: argparse.Namespace) -> int:
     used_names: set[str] = set()
     n, ok, failed = len(rows), 0, []
     t_start = time.perf_counter()
-    print(f"bodysize batch: {n} row(s) from {args.csv} -> {args.out_dir} ({args.format}, "
-          f"{'no refinement' if args.no_refine else 'refined'}, rig {args.rig}; extension at {Path(ext.__file__).parent})",
-          flush=True)
+    print(
+        f"bodysize batch: {n} row(s) from {args.csv} -> {args.out_dir} ({args.format}, "
+        f"{'no refinement' if args.no_refine else 'refined'}, rig {args.rig}; extension at {Path(ext.__file__).parent})",
+        flush=True,
+    )
     for i, (line, row) in enumerate(rows, start=1):
         ident = (row.get("id") or "").strip() or f"row{i}"
         label = f"[{i}/{n}] row {i} (line {line}) id={ident} sex={(row.get('sex') or '').strip() or '?'}"
@@ -234,8 +252,7 @@ def run(args: argparse.Namespace) -> int:
             if isinstance(gen, Exception):
                 raise gen
             body = gen.generate(given, refine=not args.no_refine)
-            obj = body_object.create_body_object(bpy.context.scene.collection, body, name=name, sex=sex,
-                                                  select=False)
+            obj = body_object.create_body_object(bpy.context.scene.collection, body, name=name, sex=sex, select=False)
             if rig_mod is not None:
                 rig_mod.add_rig(obj, body.vertices, args.rig)
             out = args.out_dir / f"{name}{ext_suffix}"

@@ -20,10 +20,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bodysize_build import makehuman  # noqa: E402
 from bodysize_addon.decoding import Decoder  # noqa: E402
 from bodysize_addon.encoding import encode, encode_many, rigid_align  # noqa: E402
 from bodysize_addon.template import load_template  # noqa: E402
+from bodysize_build import makehuman  # noqa: E402
 
 BODIES = {
     "male": ("caucasian-male-young",),
@@ -68,8 +68,10 @@ def main(argv=None) -> int:
 
     template = load_template()
     t_setup, dec = median_time(lambda: Decoder(template), max(3, r // 2))
-    print(f"Decoder set-up             {t_setup * 1e3:8.1f} ms  (factorisations: {dec.factorizations}, "
-          f"tree depth {dec.tree_depth})")
+    print(
+        f"Decoder set-up             {t_setup * 1e3:8.1f} ms  (factorisations: {dec.factorizations}, "
+        f"tree depth {dec.tree_depth})"
+    )
     bodies = {k: make_body(template, v) for k, v in BODIES.items()}
     codes = {k: encode(v) for k, v in bodies.items()}
 
@@ -81,30 +83,40 @@ def main(argv=None) -> int:
 
     print("\nround trip (exact codes): max / mean vertex error after rigid alignment")
     for name, code in codes.items():
-        t, x = median_time(lambda: dec.decode(code), r)
+        t, x = median_time(lambda code=code: dec.decode(code), r)
         mx, mean = error_mm(x, bodies[name])
-        print(f"  {name:12s} decode {t * 1e3:6.1f} ms  GN steps {dec.last_iterations}  "
-              f"error {mx:.2e} / {mean:.2e} mm")
+        print(
+            f"  {name:12s} decode {t * 1e3:6.1f} ms  GN steps {dec.last_iterations}  " f"error {mx:.2e} / {mean:.2e} mm"
+        )
 
     print("\nblends: decode(mean of two codes) vs the vertex mean of the two bodies")
-    for a, b in [("male", "tall"), ("female", "short"), ("male", "male heavy"),
-                 ("female", "female thin"), ("male", "female")]:
+    for a, b in [
+        ("male", "tall"),
+        ("female", "short"),
+        ("male", "male heavy"),
+        ("female", "female thin"),
+        ("male", "female"),
+    ]:
         code = 0.5 * (codes[a] + codes[b])
         ref = 0.5 * (bodies[a] + bodies[b])
-        t, x = median_time(lambda: dec.decode(code), r)
+        t, x = median_time(lambda code=code: dec.decode(code), r)
         mx, mean = error_mm(x, ref)
         costs = ", ".join(f"{c:.3g}" for c in dec.last_costs)
-        print(f"  {a} + {b:12s} decode {t * 1e3:6.1f} ms  GN steps {dec.last_iterations} "
-              f"(last step {dec.last_step:.1e} rad; cost {costs})  error {mx:.2f} / {mean:.2f} mm")
+        print(
+            f"  {a} + {b:12s} decode {t * 1e3:6.1f} ms  GN steps {dec.last_iterations} "
+            f"(last step {dec.last_step:.1e} rad; cost {costs})  error {mx:.2f} / {mean:.2f} mm"
+        )
 
     print("\nnoise: code of 'male' + N(0, sigma) on every entry")
     rng = np.random.default_rng(0)
     for sigma in (0.001, 0.01, 0.05):
         code = codes["male"] + rng.normal(0.0, sigma, codes["male"].shape)
-        t, x = median_time(lambda: dec.decode(code), r)
+        t, x = median_time(lambda code=code: dec.decode(code), r)
         mx, mean = error_mm(x, bodies["male"])
-        print(f"  sigma {sigma:<6} decode {t * 1e3:6.1f} ms  GN steps {dec.last_iterations}  "
-              f"error {mx:.2f} / {mean:.2f} mm  finite {bool(np.isfinite(x).all())}")
+        print(
+            f"  sigma {sigma:<6} decode {t * 1e3:6.1f} ms  GN steps {dec.last_iterations}  "
+            f"error {mx:.2f} / {mean:.2f} mm  finite {bool(np.isfinite(x).all())}"
+        )
 
     print("\nconvergence of one blend (male + female) with a fixed number of Gauss-Newton steps")
     code = 0.5 * (codes["male"] + codes["female"])
@@ -113,9 +125,11 @@ def main(argv=None) -> int:
         d = Decoder.__new__(Decoder)
         d.__dict__.update(dec.__dict__)
         d.tol, d.max_iter = 0.0, steps
-        t, x = median_time(lambda: d.decode(code), r)
-        print(f"  {steps} steps: {t * 1e3:6.1f} ms, max distance to the converged body "
-              f"{np.abs(x - ref).max() * 1e3:.4f} mm")
+        t, x = median_time(lambda d=d: d.decode(code), r)
+        print(
+            f"  {steps} steps: {t * 1e3:6.1f} ms, max distance to the converged body "
+            f"{np.abs(x - ref).max() * 1e3:.4f} mm"
+        )
 
     many = np.stack([codes["male"], codes["female"], 0.5 * (codes["male"] + codes["female"])])
     t, _ = median_time(lambda: dec.decode_many(many), max(1, r // 3))

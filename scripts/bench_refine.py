@@ -18,8 +18,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bodysize_addon.keys import KEYS  # noqa: E402
 from bodysize_addon.measure import measure  # noqa: E402
-from bodysize_build.population import synthesise  # noqa: E402
 from bodysize_addon.refine import get_refiner, refine  # noqa: E402
+from bodysize_build.population import synthesise  # noqa: E402
 
 
 def main() -> int:
@@ -48,9 +48,11 @@ def main() -> int:
             times.append(time.perf_counter() - t)
         got = measure(out)
         err = np.array([abs(got[k] - tg[k]) for k in KEYS])
-        print(f"{name:36s} median {statistics.median(times):.3f} s  rounds {info['rounds']}  "
-              f"solves {info['solve_s']:.3f} s  lsq {info['lsq_s']:.3f} s  locate {info['locate_s']:.3f} s  "
-              f"| error mean {err.mean():.2f} max {err.max():.2f} mm ({KEYS[int(np.argmax(err))]})")
+        print(
+            f"{name:36s} median {statistics.median(times):.3f} s  rounds {info['rounds']}  "
+            f"solves {info['solve_s']:.3f} s  lsq {info['lsq_s']:.3f} s  locate {info['locate_s']:.3f} s  "
+            f"| error mean {err.mean():.2f} max {err.max():.2f} mm ({KEYS[int(np.argmax(err))]})"
+        )
     return 0
 
 

@@ -77,15 +77,35 @@ def main(argv=None) -> int:
                 else:
                     lines.append(dict(points=p, closed=c.closed, color=(0.8, 0.1, 0.1), width=0.004))
         regions = load_regions()
-        palette = np.array([[0.85, 0.75, 0.3], [0.25, 0.45, 0.8], [0.85, 0.35, 0.3], [0.3, 0.65, 0.35],
-                            [0.6, 0.35, 0.75], [0.6, 0.35, 0.75], [0.9, 0.55, 0.2], [0.9, 0.55, 0.2],
-                            [0.2, 0.7, 0.7], [0.2, 0.7, 0.7], [0.75, 0.35, 0.55], [0.75, 0.35, 0.55],
-                            [0.45, 0.35, 0.25], [0.45, 0.35, 0.25], [0.55, 0.65, 0.25], [0.55, 0.65, 0.25]])
+        palette = np.array(
+            [
+                [0.85, 0.75, 0.3],
+                [0.25, 0.45, 0.8],
+                [0.85, 0.35, 0.3],
+                [0.3, 0.65, 0.35],
+                [0.6, 0.35, 0.75],
+                [0.6, 0.35, 0.75],
+                [0.9, 0.55, 0.2],
+                [0.9, 0.55, 0.2],
+                [0.2, 0.7, 0.7],
+                [0.2, 0.7, 0.7],
+                [0.75, 0.35, 0.55],
+                [0.75, 0.35, 0.55],
+                [0.45, 0.35, 0.25],
+                [0.45, 0.35, 0.25],
+                [0.55, 0.65, 0.25],
+                [0.55, 0.65, 0.25],
+            ]
+        )
         colours = regions.weights @ palette
-        png = render.render(args.png or out / f"{args.sex}.png",
-                            meshes=[dict(vertices=body.vertices, quads=load_template().quads, vertex_colors=colours)],
-                            polylines=lines, views=("front", "side", "back"), size=(1500, 900),
-                            title=f"bodysize demo: {args.sex}, " + ", ".join(f"{k} {v:g}" for k, v in given.items()))
+        png = render.render(
+            args.png or out / f"{args.sex}.png",
+            meshes=[dict(vertices=body.vertices, quads=load_template().quads, vertex_colors=colours)],
+            polylines=lines,
+            views=("front", "side", "back"),
+            size=(1500, 900),
+            title=f"bodysize demo: {args.sex}, " + ", ".join(f"{k} {v:g}" for k, v in given.items()),
+        )
         print(f"wrote {png}")
     return 0
 

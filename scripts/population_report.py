@@ -21,10 +21,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bodysize_build import population  # noqa: E402
 from bodysize_addon.ansur import read_ansur  # noqa: E402
 from bodysize_addon.keys import KEYS, SEXES  # noqa: E402
 from bodysize_addon.measure import measure  # noqa: E402
+from bodysize_build import population  # noqa: E402
 
 
 def measure_population(vertices: np.ndarray) -> np.ndarray:
@@ -50,8 +50,9 @@ def table(sex: str, pop: np.ndarray, ansur: np.ndarray) -> str:
     for i, k in enumerate(KEYS):
         z = (pm[i] - am[i]) / asd[i]
         cell = f"**{z:+.2f}**" if abs(z) >= 1.0 else f"{z:+.2f}"  # bold: off by an SD or more
-        lines.append(f"| {k} | {pm[i]:.0f} ± {ps[i]:.0f} | {am[i]:.0f} ± {asd[i]:.0f} | {cell} |"
-                     f" {ps[i] / asd[i]:.2f} |")
+        lines.append(
+            f"| {k} | {pm[i]:.0f} ± {ps[i]:.0f} | {am[i]:.0f} ± {asd[i]:.0f} | {cell} |" f" {ps[i] / asd[i]:.2f} |"
+        )
     return "\n".join(lines)
 
 

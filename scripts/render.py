@@ -211,8 +211,9 @@ def _title_strip(scene, cam, text: str, width: int, height: int, tmpdir: str) ->
     depsgraph = bpy.context.evaluated_depsgraph_get()
     mesh = bpy.data.meshes.new_from_object(tobj.evaluated_get(depsgraph))
     bpy.data.objects.remove(tobj)
-    _set_corner_colors(mesh, np.ascontiguousarray(np.broadcast_to(
-        np.array([0.0, 0.0, 0.0, 1.0], np.float32), (len(mesh.loops), 4))))
+    _set_corner_colors(
+        mesh, np.ascontiguousarray(np.broadcast_to(np.array([0.0, 0.0, 0.0, 1.0], np.float32), (len(mesh.loops), 4)))
+    )
     obj = bpy.data.objects.new("title_mesh", mesh)
     scene.collection.objects.link(obj)
     # Text lies in the XY plane; stand it up facing -Y, far from everything else.
@@ -224,8 +225,7 @@ def _title_strip(scene, cam, text: str, width: int, height: int, tmpdir: str) ->
     co = co.reshape(-1, 3)
     tw, th = np.ptp(co[:, 0]), np.ptp(co[:, 1])
     scene.display.shading.light = "FLAT"
-    _aim(cam, np.array([0.0, 0.0, 1000.0]), 0.0, 10.0,
-         max(tw * 1.1, th * 1.6 * width / height))
+    _aim(cam, np.array([0.0, 0.0, 1000.0]), 0.0, 10.0, max(tw * 1.1, th * 1.6 * width / height))
     return _over_white(_render_pixels(scene, os.path.join(tmpdir, "title.png")))
 
 
@@ -243,8 +243,9 @@ def _save_png(pixels: np.ndarray, out_png: Path) -> None:
     os.replace(tmp, out_png)
 
 
-def render(out_png, meshes=(), polylines=(), views=("front", "side"), size=(1200, 900),
-           title=None, light="STUDIO") -> Path:
+def render(
+    out_png, meshes=(), polylines=(), views=("front", "side"), size=(1200, 900), title=None, light="STUDIO"
+) -> Path:
     """Render meshes and polylines from several views into one PNG.
 
     out_png:   output path (written atomically).
@@ -328,8 +329,12 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description="Render a body mesh (OBJ/PLY, template topology) with Workbench.")
     parser.add_argument("body", nargs="?", help="OBJ or PLY body (default: the template)")
     parser.add_argument("--out", required=True, help="output PNG")
-    parser.add_argument("--views", nargs="+", default=["front", "side"],
-                        help="front, side/left, back, right or azimuth degrees (default: front side)")
+    parser.add_argument(
+        "--views",
+        nargs="+",
+        default=["front", "side"],
+        help="front, side/left, back, right or azimuth degrees (default: front side)",
+    )
     parser.add_argument("--size", nargs=2, type=int, default=[1200, 900], metavar=("W", "H"))
     parser.add_argument("--title", default=None)
     parser.add_argument("--flat", action="store_true", help="flat lighting instead of studio")
@@ -343,8 +348,14 @@ def main(argv=None) -> int:
         t = load_template()
         v, q = t.vertices, t.quads
     views = [float(x) if x.lstrip("-").replace(".", "", 1).isdigit() else x for x in args.views]
-    out = render(args.out, meshes=[dict(vertices=v, quads=q)], views=views, size=tuple(args.size),
-                 title=args.title, light="FLAT" if args.flat else "STUDIO")
+    out = render(
+        args.out,
+        meshes=[dict(vertices=v, quads=q)],
+        views=views,
+        size=tuple(args.size),
+        title=args.title,
+        light="FLAT" if args.flat else "STUDIO",
+    )
     print(f"wrote {out}")
     return 0
 

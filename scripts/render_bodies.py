@@ -23,16 +23,30 @@ PEOPLE = [
     ("male", {"stature": 1700, "chest_girth": 1150, "waist_girth": 1080, "hip_girth": 1080}),
     ("male", {"stature": 1900, "chest_girth": 960, "waist_girth": 800, "hip_girth": 940}),
 ]
-PALETTE = [[0.85, 0.75, 0.3], [0.25, 0.45, 0.8], [0.85, 0.35, 0.3], [0.3, 0.65, 0.35],
-           [0.6, 0.35, 0.75], [0.6, 0.35, 0.75], [0.9, 0.55, 0.2], [0.9, 0.55, 0.2],
-           [0.2, 0.7, 0.7], [0.2, 0.7, 0.7], [0.75, 0.35, 0.55], [0.75, 0.35, 0.55],
-           [0.45, 0.35, 0.25], [0.45, 0.35, 0.25], [0.55, 0.65, 0.25], [0.55, 0.65, 0.25]]
+PALETTE = [
+    [0.85, 0.75, 0.3],
+    [0.25, 0.45, 0.8],
+    [0.85, 0.35, 0.3],
+    [0.3, 0.65, 0.35],
+    [0.6, 0.35, 0.75],
+    [0.6, 0.35, 0.75],
+    [0.9, 0.55, 0.2],
+    [0.9, 0.55, 0.2],
+    [0.2, 0.7, 0.7],
+    [0.2, 0.7, 0.7],
+    [0.75, 0.35, 0.55],
+    [0.75, 0.35, 0.55],
+    [0.45, 0.35, 0.25],
+    [0.45, 0.35, 0.25],
+    [0.55, 0.65, 0.25],
+    [0.55, 0.65, 0.25],
+]
 
 
 def main(argv=None) -> int:
     import numpy as np
-
     import render
+
     from bodysize_addon.generate import Generator
     from bodysize_addon.keys import KIND
     from bodysize_addon.measure import measure_with_contours
@@ -59,8 +73,14 @@ def main(argv=None) -> int:
         labels.append(f"{sex} {given['stature']:g}")
         print(f"{sex}: " + ", ".join(f"{k} {body.measured[k]:.0f} (target {v_:g})" for k, v_ in given.items()))
         x = v[:, 0].max() + 0.15
-    png = render.render(args.out, meshes=meshes, polylines=lines, views=("front",), size=(1800, 900),
-                        title="bodysize: " + " | ".join(labels) + " mm (regions coloured, girth tapes red)")
+    png = render.render(
+        args.out,
+        meshes=meshes,
+        polylines=lines,
+        views=("front",),
+        size=(1800, 900),
+        title="bodysize: " + " | ".join(labels) + " mm (regions coloured, girth tapes red)",
+    )
     print(f"wrote {png}")
     return 0
 

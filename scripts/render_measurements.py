@@ -24,11 +24,11 @@ sys.path.insert(0, str(HERE))
 
 import render  # noqa: E402  (scripts/render.py)
 
-from bodysize_build import makehuman as mh  # noqa: E402
 from bodysize_addon.keys import KIND  # noqa: E402
 from bodysize_addon.measure import measure_with_contours  # noqa: E402
 from bodysize_addon.meshio import read_mesh  # noqa: E402
 from bodysize_addon.template import load_template  # noqa: E402
+from bodysize_build import makehuman as mh  # noqa: E402
 
 COLORS = {
     "girth": (0.85, 0.1, 0.1, 1.0),

@@ -32,15 +32,29 @@ POSE = {
     "lowerleg01.L": (60, 0, 0),
     "neck02": (0, 20, 0),
 }
-FACE = ("levator", "oculi", "orbicularis", "oris", "risorius", "temporalis", "tongue", "special", "eye",
-        "jaw", "finger", "metacarpal", "toe", "breast")
+FACE = (
+    "levator",
+    "oculi",
+    "orbicularis",
+    "oris",
+    "risorius",
+    "temporalis",
+    "tongue",
+    "special",
+    "eye",
+    "jaw",
+    "finger",
+    "metacarpal",
+    "toe",
+    "breast",
+)
 
 
 def main(argv=None) -> int:
     import bpy
     import numpy as np
-
     import render
+
     from bodysize_addon.generate import Generator
     from bodysize_addon.template import load_template
 
@@ -71,12 +85,24 @@ def main(argv=None) -> int:
     mesh.vertices.foreach_get("co", v)
     ev.to_mesh_clear()
     v = v.reshape(-1, 3).astype(np.float64)
-    lines = [dict(points=np.array([pb.head, pb.tail], dtype=np.float64), closed=False,
-                  color=(0.85, 0.1, 0.1, 1.0), width=0.008)
-             for pb in arm.pose.bones if not pb.name.startswith(FACE)]
-    out = render.render(args.out, meshes=[dict(vertices=v, quads=load_template().quads)], polylines=lines,
-                        views=("front", 45, "side"), size=(1500, 900),
-                        title="default rig, posed: left forearm 90°, right arm, left leg, neck")
+    lines = [
+        dict(
+            points=np.array([pb.head, pb.tail], dtype=np.float64),
+            closed=False,
+            color=(0.85, 0.1, 0.1, 1.0),
+            width=0.008,
+        )
+        for pb in arm.pose.bones
+        if not pb.name.startswith(FACE)
+    ]
+    out = render.render(
+        args.out,
+        meshes=[dict(vertices=v, quads=load_template().quads)],
+        polylines=lines,
+        views=("front", 45, "side"),
+        size=(1500, 900),
+        title="default rig, posed: left forearm 90°, right arm, left leg, neck",
+    )
     print(f"wrote {out}")
     return 0
 

@@ -20,19 +20,28 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
 import render  # noqa: E402
+
 from bodysize_addon.regions import REGION_NAMES, load_regions  # noqa: E402
 from bodysize_addon.template import load_template  # noqa: E402
 
 # One colour per region (sRGB), neighbours clearly different.
 PALETTE = {
-    "head_neck": (0.95, 0.80, 0.25), "chest": (0.20, 0.45, 0.80), "abdomen": (0.90, 0.35, 0.30),
+    "head_neck": (0.95, 0.80, 0.25),
+    "chest": (0.20, 0.45, 0.80),
+    "abdomen": (0.90, 0.35, 0.30),
     "pelvis": (0.35, 0.70, 0.35),
-    "upper_arm.L": (0.60, 0.35, 0.75), "upper_arm.R": (0.60, 0.35, 0.75),
-    "forearm.L": (0.95, 0.55, 0.15), "forearm.R": (0.95, 0.55, 0.15),
-    "hand.L": (0.30, 0.75, 0.80), "hand.R": (0.30, 0.75, 0.80),
-    "thigh.L": (0.85, 0.40, 0.65), "thigh.R": (0.85, 0.40, 0.65),
-    "shank.L": (0.45, 0.35, 0.25), "shank.R": (0.45, 0.35, 0.25),
-    "foot.L": (0.55, 0.60, 0.20), "foot.R": (0.55, 0.60, 0.20),
+    "upper_arm.L": (0.60, 0.35, 0.75),
+    "upper_arm.R": (0.60, 0.35, 0.75),
+    "forearm.L": (0.95, 0.55, 0.15),
+    "forearm.R": (0.95, 0.55, 0.15),
+    "hand.L": (0.30, 0.75, 0.80),
+    "hand.R": (0.30, 0.75, 0.80),
+    "thigh.L": (0.85, 0.40, 0.65),
+    "thigh.R": (0.85, 0.40, 0.65),
+    "shank.L": (0.45, 0.35, 0.25),
+    "shank.R": (0.45, 0.35, 0.25),
+    "foot.L": (0.55, 0.60, 0.20),
+    "foot.R": (0.55, 0.60, 0.20),
 }
 BAND_LIGHTEN = 0.55
 
@@ -55,9 +64,13 @@ def main(argv=None) -> int:
     t = load_template()
     r = load_regions()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    render.render(args.out, meshes=[dict(vertices=t.vertices, quads=t.quads, vertex_colors=region_colors(r))],
-                  views=args.views, size=tuple(args.size),
-                  title="bodysize: 16 regions, overlap bands pale (front, left side, back)")
+    render.render(
+        args.out,
+        meshes=[dict(vertices=t.vertices, quads=t.quads, vertex_colors=region_colors(r))],
+        views=args.views,
+        size=tuple(args.size),
+        title="bodysize: 16 regions, overlap bands pale (front, left side, back)",
+    )
     print(f"wrote {args.out}")
     return 0
 

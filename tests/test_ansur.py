@@ -71,8 +71,13 @@ def test_missing_data_dir_is_an_error(tmp_path):
 
 def test_csv_with_our_keys_latin1_and_crlf(tmp_path, surveys):
     rows = surveys["female"].values[:5]
-    path = _write_csv(tmp_path / "ours.csv", ["name"] + list(KEYS),
-                      [["Métis"] + list(r) for r in rows], encoding="latin-1", newline="\r\n")
+    path = _write_csv(
+        tmp_path / "ours.csv",
+        ["name"] + list(KEYS),
+        [["Métis"] + list(r) for r in rows],
+        encoding="latin-1",
+        newline="\r\n",
+    )
     np.testing.assert_array_equal(read_survey_csv(path), rows)
 
 

@@ -42,8 +42,14 @@ def _env(tmp: Path) -> dict:
 
 
 def run_batch(tmp: Path, *args, timeout=120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(SCRIPT), "--", *map(str, args)], cwd=tmp, env=_env(tmp),
-                          capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), "--", *map(str, args)],
+        cwd=tmp,
+        env=_env(tmp),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -123,14 +129,20 @@ def test_glb_reimports_as_the_template_mesh(work, glb_run):
     are split along the UV seams into 14,517 (= its distinct vertex/UV pairs), which
     collapse back onto exactly 13,380 distinct positions."""
     sys.path.insert(0, str(ROOT))
-    from bodysize_addon.template import load_template
     import numpy as np
+
+    from bodysize_addon.template import load_template
 
     assert glb_run.returncode == 1, glb_run.stdout + glb_run.stderr
     tpl = load_template()
     pairs = len(np.unique(np.stack([tpl.quads.ravel(), tpl.quad_uvs.ravel()], axis=1), axis=0))
-    proc = subprocess.run([sys.executable, "-c", REIMPORT, str(work / "out_glb" / "ada.glb")], env=_env(work),
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-c", REIMPORT, str(work / "out_glb" / "ada.glb")],
+        env=_env(work),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     res = json.loads(next(ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT "))[7:])
     assert res["meshes"] == 1
@@ -145,13 +157,16 @@ def test_glb_reimports_as_the_template_mesh(work, glb_run):
     assert res["stature"] == pytest.approx(1650.0)
 
 
-@pytest.mark.parametrize("args, message", [
-    ([], "--csv"),  # nothing after "--"
-    (["--csv", "people.csv"], "--out-dir"),
-    (["--csv", "people.csv", "--out-dir", "o", "--format", "stl"], "invalid choice"),
-    (["--csv", "missing.csv", "--out-dir", "o"], "cannot read"),
-    (["--csv", "unknown_col.csv", "--out-dir", "o"], "'height_cm'"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        ([], "--csv"),  # nothing after "--"
+        (["--csv", "people.csv"], "--out-dir"),
+        (["--csv", "people.csv", "--out-dir", "o", "--format", "stl"], "invalid choice"),
+        (["--csv", "missing.csv", "--out-dir", "o"], "cannot read"),
+        (["--csv", "unknown_col.csv", "--out-dir", "o"], "'height_cm'"),
+    ],
+)
 def test_bad_arguments_exit_2(work, args, message):
     (work / "unknown_col.csv").write_text("id,sex,height_cm,stature\nx,female,170,1700\n")
     proc = run_batch(work, *args, timeout=60)

@@ -102,8 +102,18 @@ def mm(settings, key):
 def test_registration(ext):
     from bodysize_ext.bodysize_addon.keys import GROUPS
 
-    for op in ("generate", "measure_selected", "tape_lines", "reset", "import_json", "export_json",
-               "import_csv", "export_csv", "preset_add", "train_model"):
+    for op in (
+        "generate",
+        "measure_selected",
+        "tape_lines",
+        "reset",
+        "import_json",
+        "export_json",
+        "import_csv",
+        "export_csv",
+        "preset_add",
+        "train_model",
+    ):
         assert hasattr(bpy.ops.bodysize, op), op
     for name in ("generate", "measure_selected", "tape_lines", "reset", "import_json", "import_csv"):
         cls = getattr(bpy.types, f"BODYSIZE_OT_{name}")
@@ -173,8 +183,14 @@ def test_panels_draw(settings):
 
     set_inputs(settings, {"stature": 1700.0})
     log = []
-    names = ["BODYSIZE_PT_main", "BODYSIZE_PT_heights", "BODYSIZE_PT_lengths", "BODYSIZE_PT_girths",
-             "BODYSIZE_PT_breadths", "BODYSIZE_PT_training"]
+    names = [
+        "BODYSIZE_PT_main",
+        "BODYSIZE_PT_heights",
+        "BODYSIZE_PT_lengths",
+        "BODYSIZE_PT_girths",
+        "BODYSIZE_PT_breadths",
+        "BODYSIZE_PT_training",
+    ]
     for name in names:
         cls = getattr(bpy.types, name)
         cls.draw(_PanelSelf(log), bpy.context)
@@ -244,7 +260,7 @@ def test_generated_object(body):
     assert body.parent is not None and body.parent.type == "ARMATURE" and len(body.parent.data.bones) == 163
     assert [m.type for m in body.modifiers] == ["ARMATURE"] and body.modifiers[0].object == body.parent
     # the 16 region groups first; the default rig's bone groups follow (tests/test_rig.py)
-    assert [g.name for g in body.vertex_groups][:len(REGION_NAMES)] == list(REGION_NAMES)
+    assert [g.name for g in body.vertex_groups][: len(REGION_NAMES)] == list(REGION_NAMES)
     w = np.zeros((len(mesh.vertices), len(REGION_NAMES)))
     for v in mesh.vertices:
         for g in v.groups:
@@ -491,7 +507,7 @@ def test_export_body_from_the_panel(ext, settings, body, tmp_path):
     assert bpy.ops.bodysize.export_body(filepath=str(glb), file_format="GLB") == {"FINISHED"}
     data = (tmp_path / "body.glb").read_bytes()
     assert data[:4] == b"glTF"
-    gltf = json.loads(data[20:20 + int.from_bytes(data[12:16], "little")])
+    gltf = json.loads(data[20 : 20 + int.from_bytes(data[12:16], "little")])
     assert len(gltf["skins"]) == 1 and len(gltf["skins"][0]["joints"]) == len(body.parent.data.bones)
     assert [n["name"] for n in gltf["nodes"] if "mesh" in n] == [body.name]  # "Other" was not exported
     fbx = tmp_path / "body.fbx"

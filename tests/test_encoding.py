@@ -7,10 +7,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from bodysize_addon import encoding
-from bodysize_build import makehuman
 from bodysize_addon.decoding import Decoder
 from bodysize_addon.encoding import encode, encode_many, polar, rigid_align
 from bodysize_addon.errors import BodysizeError
+from bodysize_build import makehuman
 
 BODIES = {
     "male": ("caucasian-male-young",),

@@ -32,6 +32,8 @@ ROOT = Path(__file__).resolve().parent.parent
 MANIFEST = ROOT / "blender_manifest.toml"
 WHEELS = ROOT / "wheels"
 EXT_ID = "bodysize"
+# modules of the build tools that must not be in the zip under any folder
+BUILD_ONLY = ("population.py", "makehuman.py", "evaluate.py", "bench.py", "baselines.py")
 # Buttons named in issue 4 (operators/body_ops.py); every bodysize.* operator is checked too.
 REQUIRED_OPERATORS = ("generate", "measure_selected", "tape_lines", "reset")
 
@@ -51,8 +53,9 @@ BLENDER_EXT = _tools[-1]
 
 
 def blender_ext(*args, timeout=120) -> subprocess.CompletedProcess:
-    proc = subprocess.run([sys.executable, str(BLENDER_EXT), *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout)
+    proc = subprocess.run(
+        [sys.executable, str(BLENDER_EXT), *map(str, args)], capture_output=True, text=True, timeout=timeout
+    )
     return proc
 
 
@@ -69,8 +72,12 @@ def _wheels_for(tool, platform: str) -> list[str]:
     """The manifest's wheels that Blender would install here: this platform, this Python."""
     wheels = tomllib.loads(MANIFEST.read_text())["wheels"]
     tag = f"cp{sys.version_info.major}{sys.version_info.minor}"
-    return [w for w in wheels if tool.blender_platform_compatible_with_wheel_platform_from_filepath(platform, w)
-            and Path(w).name.split("-")[2] == tag]
+    return [
+        w
+        for w in wheels
+        if tool.blender_platform_compatible_with_wheel_platform_from_filepath(platform, w)
+        and Path(w).name.split("-")[2] == tag
+    ]
 
 
 def _ensure_wheel(rel: str) -> Path:
@@ -78,15 +85,34 @@ def _ensure_wheel(rel: str) -> Path:
     path = ROOT / rel
     if path.is_file():
         return path
-    name, version, py, abi, plat = path.name[:-len(".whl")].split("-")
+    name, version, py, abi, plat = path.name[: -len(".whl")].split("-")
     WHEELS.mkdir(exist_ok=True)
-    cmd = [sys.executable, "-m", "pip", "download", "--quiet", "--only-binary=:all:", "--no-deps",
-           "--implementation", "cp", "--python-version", f"{py[2]}.{py[3:]}", "--abi", abi,
-           "--platform", plat.split(".")[0], "--dest", str(WHEELS), f"{name}=={version}"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pip",
+        "download",
+        "--quiet",
+        "--only-binary=:all:",
+        "--no-deps",
+        "--implementation",
+        "cp",
+        "--python-version",
+        f"{py[2]}.{py[3:]}",
+        "--abi",
+        abi,
+        "--platform",
+        plat.split(".")[0],
+        "--dest",
+        str(WHEELS),
+        f"{name}=={version}",
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     if proc.returncode != 0 or not path.is_file():
-        pytest.fail(f"could not download {path.name} (run `make wheels` with network to PyPI):\n"
-                    f"{proc.stdout}{proc.stderr}", pytrace=False)
+        pytest.fail(
+            f"could not download {path.name} (run `make wheels` with network to PyPI):\n" f"{proc.stdout}{proc.stderr}",
+            pytrace=False,
+        )
     return path
 
 
@@ -105,16 +131,39 @@ def test_manifest_wheels_and_platforms_agree():
     assert all(n.startswith("scipy-") for n in names)  # numpy comes with Blender
     for platform in platforms:
         for py in ("cp311", "cp313"):
-            hits = [n for n in names if n.split("-")[2] == py
-                    and tool.blender_platform_compatible_with_wheel_platform_from_filepath(platform, n)]
+            hits = [
+                n
+                for n in names
+                if n.split("-")[2] == py
+                and tool.blender_platform_compatible_with_wheel_platform_from_filepath(platform, n)
+            ]
             assert len(hits) == 1, (platform, py, hits)
     excludes = manifest["build"]["paths_exclude_pattern"]
     matcher = tool.PathPatternMatch(excludes)
-    for shipped in ("assets/models/female.npz", "assets/models/", "scripts/batch_generate.py", "__init__.py",
-                    "bodysize_addon/generate.py", "operators/body_object.py"):
+    for shipped in (
+        "assets/models/female.npz",
+        "assets/models/",
+        "scripts/batch_generate.py",
+        "__init__.py",
+        "bodysize_addon/generate.py",
+        "operators/body_object.py",
+    ):
         assert not matcher.test_path(shipped), shipped
-    for dropped in ("tests/", "docs/", "scripts/demo.py", ".venv/", "build/", "Makefile", ".git/",
-                    "bodysize_addon/__pycache__/", "dist/", "requirements.txt"):
+    for dropped in (
+        "tests/",
+        "docs/",
+        "scripts/demo.py",
+        ".venv/",
+        "build/",
+        "Makefile",
+        ".git/",
+        "bodysize_addon/__pycache__/",
+        "dist/",
+        "requirements.txt",
+        "pyproject.toml",
+        "bodysize_build/",
+        "bodysize_build/population.py",
+    ):
         assert matcher.test_path(dropped), dropped
 
 
@@ -160,17 +209,74 @@ def test_zip_contents(built_zip):
     with zipfile.ZipFile(path) as zf:
         names = set(zf.namelist())
         manifest = zf.read("blender_manifest.toml").decode()
-    for required in ("blender_manifest.toml", "__init__.py", "assets/models/female.npz", "assets/models/male.npz",
-                     "assets/template.npz", "assets/regions.npz", "bodysize_addon/generate.py",
-                     "assets/rig_default.npz", "assets/rig_game_engine.npz", "bodysize_addon/rig.py",
-                     "operators/rig.py",
-                     "operators/body_object.py", "scripts/batch_generate.py", *(w.lstrip("./") for w in wheels)):
+    for required in (
+        "blender_manifest.toml",
+        "__init__.py",
+        "assets/models/female.npz",
+        "assets/models/male.npz",
+        "assets/template.npz",
+        "assets/regions.npz",
+        "bodysize_addon/generate.py",
+        "assets/rig_default.npz",
+        "assets/rig_game_engine.npz",
+        "bodysize_addon/rig.py",
+        "operators/rig.py",
+        "operators/body_object.py",
+        "scripts/batch_generate.py",
+        *(w.lstrip("./") for w in wheels),
+    ):
         assert required in names, required
     for name in names:
         assert not name.startswith(("tests/", "docs/", ".venv/", "build/", ".git", "dist/")), name
         assert "__pycache__" not in name and not name.endswith(".pyc"), name
         assert not (name.startswith("scripts/") and name != "scripts/batch_generate.py"), name
+        # build tools never ship: no population synthesis, MakeHuman reading, evaluation, benchmark, baseline
+        assert not name.startswith("bodysize_build/"), name
+        assert name.rsplit("/", 1)[-1] not in BUILD_ONLY, name
     assert "[build.generated]" in manifest  # written by --split-platforms
+
+
+def test_no_shipped_file_imports_matplotlib(built_zip):
+    path, _, _ = built_zip
+    with zipfile.ZipFile(path) as zf:
+        sources = {n: zf.read(n).decode("utf-8") for n in zf.namelist() if n.endswith(".py") and ".whl" not in n}
+    assert "bodysize_addon/generate.py" in sources
+    for name, text in sources.items():
+        assert "matplotlib" not in text, name
+
+
+def test_core_unpacked_from_the_zip_generates_a_body(built_zip):
+    """``PYTHONPATH`` = the unpacked zip: the core runs on its own (numpy + scipy of this Python)."""
+    path, _, tmp = built_zip
+    unpacked = tmp / "unpacked"
+    with zipfile.ZipFile(path) as zf:
+        zf.extractall(unpacked)
+    out = tmp / "zip_body.obj"
+    env = {**os.environ, "PYTHONPATH": str(unpacked)}
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bodysize_addon",
+            "generate",
+            "--sex",
+            "male",
+            "--set",
+            "stature=1800",
+            "--set",
+            "chest_girth=1000",
+            "--out",
+            str(out),
+        ],
+        cwd=unpacked,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "given measurements hit within" in proc.stderr
+    assert sum(line.startswith("v ") for line in out.read_text().splitlines()) == 13380
 
 
 INSTALL = textwrap.dedent("""
@@ -224,8 +330,9 @@ def _run_bpy(code: str, user: Path, *args, timeout=120) -> dict:
         env.pop(var, None)
     env["BLENDER_USER_RESOURCES"] = str(user)  # config/, scripts/, extensions/, datafiles/ all under here
     env["PYTHONNOUSERSITE"] = "1"
-    proc = subprocess.run([sys.executable, "-c", code, *map(str, args)], env=env, capture_output=True, text=True,
-                          timeout=timeout)
+    proc = subprocess.run(
+        [sys.executable, "-c", code, *map(str, args)], env=env, capture_output=True, text=True, timeout=timeout
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
     assert lines, proc.stdout + proc.stderr

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 
+from bodysize_addon.assets import default_model_path
 from bodysize_addon.cli import main
 from bodysize_addon.keys import KEYS
 from bodysize_addon.meshio import read_mesh
-from bodysize_addon.assets import default_model_path
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -27,8 +26,19 @@ def _generate(tmp_path, *args):
 
 
 def test_generate_hits_the_given_measurements_and_reports_everything(tmp_path, capsys):
-    code, out, rep = _generate(tmp_path, "--sex", "female", "--set", "stature=1650", "--set", "waist_girth=720",
-                               "--set", "hip_girth=1000", "--set", "chest_girth=900")
+    code, out, rep = _generate(
+        tmp_path,
+        "--sex",
+        "female",
+        "--set",
+        "stature=1650",
+        "--set",
+        "waist_girth=720",
+        "--set",
+        "hip_girth=1000",
+        "--set",
+        "chest_girth=900",
+    )
     assert code == 0
     v = read_mesh(out)
     assert v.shape == (13380, 3)
@@ -72,14 +82,17 @@ def test_predict_json(capsys):
     assert 0 < out["plausibility"]["p"] <= 1
 
 
-@pytest.mark.parametrize("setting, message", [
-    ("height=1700", "unknown measurement 'height'"),
-    ("stature=tall", "not a number"),
-    ("stature=nan", "not a finite number"),
-    ("stature=-5", "must be positive"),
-    ("stature=9000", "outside the physical range"),
-    ("stature", "expected KEY=MILLIMETRES"),
-])
+@pytest.mark.parametrize(
+    "setting, message",
+    [
+        ("height=1700", "unknown measurement 'height'"),
+        ("stature=tall", "not a number"),
+        ("stature=nan", "not a finite number"),
+        ("stature=-5", "must be positive"),
+        ("stature=9000", "outside the physical range"),
+        ("stature", "expected KEY=MILLIMETRES"),
+    ],
+)
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, setting, message):
     code, out, rep = _generate(tmp_path, "--sex", "female", "--set", setting)
     err = capsys.readouterr().err.strip()
@@ -99,8 +112,18 @@ def test_corrupt_model_file_is_named(tmp_path, capsys):
 
 
 def test_unusual_combination_warns_with_p_value(tmp_path, capsys):
-    code, _, rep = _generate(tmp_path, "--sex", "female", "--set", "stature=1500", "--set", "waist_girth=1100",
-                             "--set", "hip_girth=900", "--no-refine")
+    code, _, rep = _generate(
+        tmp_path,
+        "--sex",
+        "female",
+        "--set",
+        "stature=1500",
+        "--set",
+        "waist_girth=1100",
+        "--set",
+        "hip_girth=900",
+        "--no-refine",
+    )
     assert code == 0
     err = capsys.readouterr().err
     assert "unusual combination" in err and "p = " in err

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from bodysize_addon import cli
-from bodysize_build import makehuman as mh
 from bodysize_addon.errors import BodysizeError
 from bodysize_addon.keys import KEYS, KIND, RANGES
 from bodysize_addon.landmarks import load_landmarks
 from bodysize_addon.measure import KINDS, locate, measure, measure_with_contours
 from bodysize_addon.meshio import write_obj
+from bodysize_build import makehuman as mh
 
 TARGETS = {
     "male_heavy": ["macrodetails/universal-male-young-maxmuscle-maxweight.target.gz"],
@@ -72,8 +72,16 @@ def test_template_values_are_those_of_a_plausible_adult(values):
 
 
 def test_all_bodies_in_physical_range_and_heights_ordered(values):
-    order = ["stature", "cervicale_height", "acromion_height", "chest_height", "waist_height",
-             "buttock_height", "crotch_height", "knee_height"]
+    order = [
+        "stature",
+        "cervicale_height",
+        "acromion_height",
+        "chest_height",
+        "waist_height",
+        "buttock_height",
+        "crotch_height",
+        "knee_height",
+    ]
     for name, m in values.items():
         for k in KEYS:
             lo, hi = RANGES[k]

@@ -41,12 +41,15 @@ def _obj(path, v):
     return path
 
 
-@pytest.mark.parametrize("make, message", [
-    (lambda v: v[:-5], "13375 vertices"),
-    (lambda v: np.where(np.arange(len(v))[:, None] == 7, np.nan, v), "NaN or infinity"),
-    (lambda v: v[:, [0, 2, 1]], "not upright"),  # lying on its back (Y up)
-    (lambda v: v * [1, 1, -1], "upside down"),
-])
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda v: v[:-5], "13375 vertices"),
+        (lambda v: np.where(np.arange(len(v))[:, None] == 7, np.nan, v), "NaN or infinity"),
+        (lambda v: v[:, [0, 2, 1]], "not upright"),  # lying on its back (Y up)
+        (lambda v: v * [1, 1, -1], "upside down"),
+    ],
+)
 def test_bad_meshes_are_refused_by_name(tmp_path, body, make, message):
     path = _obj(tmp_path / "bad.obj", make(body))
     with pytest.raises(BodysizeError, match=message) as err:

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from bodysize_addon import cli
+from bodysize_addon.errors import BodysizeError
 from bodysize_build import makehuman
 from bodysize_build import population as P
-from bodysize_addon.errors import BodysizeError
 
 
 @pytest.fixture(scope="module")
@@ -38,10 +38,18 @@ def test_age_scale_matches_makehuman():
 def test_category_weights_piecewise_linear():
     n = 5
     v = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
-    values = {k: np.full(n, 0.5) for k in ("gender", "age", "muscle", "weight", "height",
-                                          "proportions", "cupsize", "firmness")}
-    values.update(muscle=v, age=np.array([0.1875, 0.34375, 0.5, 0.75, 1.0]),
-                  height=v, african=np.ones(n), asian=np.ones(n), caucasian=np.zeros(n))
+    values = {
+        k: np.full(n, 0.5)
+        for k in ("gender", "age", "muscle", "weight", "height", "proportions", "cupsize", "firmness")
+    }
+    values.update(
+        muscle=v,
+        age=np.array([0.1875, 0.34375, 0.5, 0.75, 1.0]),
+        height=v,
+        african=np.ones(n),
+        asian=np.ones(n),
+        caucasian=np.zeros(n),
+    )
     w = P.category_weights(values)
     assert np.allclose(w["minmuscle"], [1, 0.5, 0, 0, 0])
     assert np.allclose(w["averagemuscle"], [0, 0.5, 1, 0.5, 0])
@@ -163,11 +171,14 @@ def test_params_are_named_and_in_range(females, males):
     assert females.param("gender").max() <= 0.1 and males.param("gender").min() >= 0.9
 
 
-@pytest.mark.parametrize("args, message", [
-    (("nobody", 5, 1), "unknown sex"),
-    (("male", 0, 1), "positive integer"),
-    (("male", 5, -1), "seed"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (("nobody", 5, 1), "unknown sex"),
+        (("male", 0, 1), "positive integer"),
+        (("male", 5, -1), "seed"),
+    ],
+)
 def test_synthesise_rejects_bad_arguments(args, message):
     with pytest.raises(BodysizeError, match=message):
         P.synthesise(*args)
@@ -189,11 +200,14 @@ def test_cli_writes_a_file_load_population_reads(tmp_path, capsys):
         assert npz["param_names"].dtype.kind == "U" and npz["vertices"].dtype == np.float32
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--sex", "female", "--n", "0"], "--n must be at least 1"),
-    (["--sex", "alien", "--n", "2"], "unknown sex"),
-    (["--sex", "male", "--n", "2", "--seed", "-4"], "--seed"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--sex", "female", "--n", "0"], "--n must be at least 1"),
+        (["--sex", "alien", "--n", "2"], "unknown sex"),
+        (["--sex", "male", "--n", "2", "--seed", "-4"], "--seed"),
+    ],
+)
 def test_cli_rejects_bad_input(tmp_path, capsys, argv, message):
     code = cli.main(["population", *argv, "--out", str(tmp_path / "x.npz")])
     err = capsys.readouterr().err.strip()

@@ -46,10 +46,8 @@ def _mean_person(model):
 def test_three_variable_gaussian_matches_hand_formulas(female):
     a, b, c = INDEX["stature"], INDEX["waist_girth"], INDEX["hip_girth"]
     mean = female.mean.copy()
-    cov = np.diag(female.sd ** 2)
-    block = np.array([[4000.0, 1200.0, 1500.0],
-                      [1200.0, 9000.0, 5000.0],
-                      [1500.0, 5000.0, 6000.0]])
+    cov = np.diag(female.sd**2)
+    block = np.array([[4000.0, 1200.0, 1500.0], [1200.0, 9000.0, 5000.0], [1500.0, 5000.0, 6000.0]])
     cov[np.ix_([a, b, c], [a, b, c])] = block
     model = MeasurementModel(mean, cov, n_samples=1000)
     xa, xb = mean[a] + 80.0, mean[b] - 50.0
@@ -58,7 +56,7 @@ def test_three_variable_gaussian_matches_hand_formulas(female):
     # Conditional of c on (a, b) with the explicit 2x2 inverse.
     saa, sab, sbb = block[0, 0], block[0, 1], block[1, 1]
     sca, scb, scc = block[2, 0], block[2, 1], block[2, 2]
-    det = saa * sbb - sab ** 2
+    det = saa * sbb - sab**2
     wa = (sca * sbb - scb * sab) / det
     wb = (scb * saa - sca * sab) / det
     cond_mean = mean[c] + wa * (xa - mean[a]) + wb * (xb - mean[b])
@@ -176,13 +174,16 @@ def test_nothing_given_predicts_the_mean(female):
     assert pred.plausibility.p == 1.0 and pred.plausibility.label == "typical"
 
 
-@pytest.mark.parametrize("given, match", [
-    ({"height": 1700}, "unknown measurement 'height'"),
-    ({"stature": "tall"}, "not a number"),
-    ({"stature": float("nan")}, "not a finite number"),
-    ({"stature": -3}, "must be positive"),
-    ({"stature": 3000}, "outside the physical range"),
-])
+@pytest.mark.parametrize(
+    "given, match",
+    [
+        ({"height": 1700}, "unknown measurement 'height'"),
+        ({"stature": "tall"}, "not a number"),
+        ({"stature": float("nan")}, "not a finite number"),
+        ({"stature": -3}, "must be positive"),
+        ({"stature": 3000}, "outside the physical range"),
+    ],
+)
 def test_bad_given_values_raise(female, given, match):
     with pytest.raises(BodysizeError, match=match):
         female.predict(given)
@@ -300,8 +301,12 @@ def test_garbage_truncated_and_wrong_version_files_name_the_file(tmp_path, femal
     arrays["format_version"] = np.array(99)
     old = tmp_path / "old.npz"
     np.savez(old, **arrays)
-    for path, match in [(garbage, "not a readable"), (truncated, "not a readable"),
-                        (old, "format version 99"), (tmp_path / "none.npz", "not found")]:
+    for path, match in [
+        (garbage, "not a readable"),
+        (truncated, "not a readable"),
+        (old, "format version 99"),
+        (tmp_path / "none.npz", "not found"),
+    ]:
         with pytest.raises(BodysizeError, match=match) as err:
             MeasurementModel.load(path)
         assert str(path) in str(err.value)
@@ -319,11 +324,11 @@ def test_fit_rejects_bad_rows():
 # ---------------------------------------------------------------------- CLI
 @pytest.fixture
 def run(monkeypatch, capsys):
-
     def _run(*argv):
         code = cli.main(["predict", *argv])
         out, err = capsys.readouterr()
         return code, out, err
+
     return _run
 
 
@@ -352,8 +357,9 @@ def test_cli_unusual_warns_on_stderr(run):
     assert err.startswith("warning: very unusual") and "p = " in err and len(err.splitlines()) == 1
 
 
-@pytest.mark.parametrize("item", ["stature", "height=1700", "stature=abc", "stature=nan",
-                                  "stature=-5", "stature=0", "stature=9000"])
+@pytest.mark.parametrize(
+    "item", ["stature", "height=1700", "stature=abc", "stature=nan", "stature=-5", "stature=0", "stature=9000"]
+)
 def test_cli_bad_set_exits_2(run, item):
     code, out, err = run("--sex", "female", "--set", item)
     assert code == 2 and out == ""

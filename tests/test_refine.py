@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from bodysize_addon.errors import BodysizeError
+from bodysize_addon.gauges import gauge_gradient
 from bodysize_addon.keys import KEYS
 from bodysize_addon.measure import locate, measure
-from bodysize_addon.gauges import gauge_gradient
 from bodysize_addon.refine import refine
 
 

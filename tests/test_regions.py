@@ -8,8 +8,14 @@ from scipy.sparse import csgraph
 
 from bodysize_addon.errors import BodysizeError
 from bodysize_addon.regions import (
-    ADJACENT, BAND_RINGS, INDEX, MIRROR_REGION, REGION_NAMES, REGIONS_FILE,
-    load_regions, triangle_membership,
+    ADJACENT,
+    BAND_RINGS,
+    INDEX,
+    MIRROR_REGION,
+    REGION_NAMES,
+    REGIONS_FILE,
+    load_regions,
+    triangle_membership,
 )
 from bodysize_build.regions import build_regions
 

@@ -28,13 +28,43 @@ BUILD = ROOT / "build"
 
 # bones of the spine and limbs whose heads must lie inside the body
 INSIDE = {
-    "default": ["spine01", "spine02", "spine03", "spine04", "spine05", "neck01", "neck02", "neck03", "head",
-                *[f"{b}.{s}" for s in "LR" for b in ("clavicle", "upperarm01", "upperarm02", "lowerarm01",
-                                                     "lowerarm02", "wrist", "upperleg01", "upperleg02",
-                                                     "lowerleg01", "lowerleg02", "foot_bone")]],
-    "game_engine": ["pelvis_bone", "spine_01", "spine_02", "spine_03", "neck_01", "head",
-                    *[f"{b}_{s}" for s in "lr" for b in ("clavicle", "upperarm", "lowerarm", "hand", "thigh",
-                                                         "calf", "foot")]],
+    "default": [
+        "spine01",
+        "spine02",
+        "spine03",
+        "spine04",
+        "spine05",
+        "neck01",
+        "neck02",
+        "neck03",
+        "head",
+        *[
+            f"{b}.{s}"
+            for s in "LR"
+            for b in (
+                "clavicle",
+                "upperarm01",
+                "upperarm02",
+                "lowerarm01",
+                "lowerarm02",
+                "wrist",
+                "upperleg01",
+                "upperleg02",
+                "lowerleg01",
+                "lowerleg02",
+                "foot_bone",
+            )
+        ],
+    ],
+    "game_engine": [
+        "pelvis_bone",
+        "spine_01",
+        "spine_02",
+        "spine_03",
+        "neck_01",
+        "head",
+        *[f"{b}_{s}" for s in "lr" for b in ("clavicle", "upperarm", "lowerarm", "hand", "thigh", "calf", "foot")],
+    ],
 }
 
 
@@ -43,8 +73,12 @@ def winding_number(points: np.ndarray, vertices: np.ndarray, triangles: np.ndarr
     a, b, c = (vertices[triangles[:, i]][None] - points[:, None] for i in range(3))  # (P, T, 3)
     la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (a, b, c))
     det = np.einsum("ptd,ptd->pt", a, np.cross(b, c))
-    den = (la * lb * lc + np.einsum("ptd,ptd->pt", a, b) * lc + np.einsum("ptd,ptd->pt", b, c) * la
-           + np.einsum("ptd,ptd->pt", c, a) * lb)
+    den = (
+        la * lb * lc
+        + np.einsum("ptd,ptd->pt", a, b) * lc
+        + np.einsum("ptd,ptd->pt", b, c) * la
+        + np.einsum("ptd,ptd->pt", c, a) * lb
+    )
     return np.abs(np.arctan2(det, den).sum(axis=1) / (2 * np.pi))
 
 
@@ -61,8 +95,12 @@ def extreme_bodies() -> dict[str, np.ndarray]:
         height = v[:, :, 2].max(1)
         # girth proxy: mean horizontal distance of the vertices from the body axis
         bulk = np.linalg.norm(v[:, :, :2], axis=-1).mean(1) / height
-        for tag, i in (("short", height.argmin()), ("tall", height.argmax()),
-                       ("thin", bulk.argmin()), ("heavy", bulk.argmax())):
+        for tag, i in (
+            ("short", height.argmin()),
+            ("tall", height.argmax()),
+            ("thin", bulk.argmin()),
+            ("heavy", bulk.argmax()),
+        ):
             out[f"{sex}-{tag}"] = v[i].astype(np.float64)
     return out
 
@@ -164,8 +202,9 @@ def test_pose_forearm_moves_only_the_arm_and_rest_restores(ext, generator):
     core = {n: np.flatnonzero(reg.weights[:, j] >= 0.999) for j, n in enumerate(reg.names)}
     assert np.median(move[core["hand.L"]]) > 0.05, "hand moved less than 5 cm"
     assert np.median(move[core["forearm.L"]]) > 0.01
-    still = np.concatenate([core[n] for n in ("head_neck", "thigh.L", "thigh.R", "shank.L", "shank.R",
-                                              "foot.L", "foot.R", "hand.R")])
+    still = np.concatenate(
+        [core[n] for n in ("head_neck", "thigh.L", "thigh.R", "shank.L", "shank.R", "foot.L", "foot.R", "hand.R")]
+    )
     assert move[still].max() < 1e-6
 
     pb.rotation_euler = (0.0, 0.0, 0.0)
@@ -179,7 +218,7 @@ def _glb_json(path: Path) -> dict:
     data = path.read_bytes()
     length, kind = struct.unpack_from("<II", data, 12)
     assert kind == 0x4E4F534A  # "JSON"
-    return json.loads(data[20:20 + length])
+    return json.loads(data[20 : 20 + length])
 
 
 @pytest.mark.parametrize("rig_name", ["default", "game_engine"])
@@ -188,8 +227,7 @@ def test_glb_round_trip_has_skin(ext, generator, tmp_path, rig_name):
     body, obj, arm = make_rigged(ext, generator, {"stature": 1800.0}, rig_name, name="ExportBody")
     n_bones = len(arm.data.bones)
     path = tmp_path / "body.glb"
-    assert "FINISHED" in bpy.ops.export_scene.gltf(filepath=str(path), export_format="GLB",
-                                                     export_materials="NONE")
+    assert "FINISHED" in bpy.ops.export_scene.gltf(filepath=str(path), export_format="GLB", export_materials="NONE")
     skins = _glb_json(path).get("skins", [])
     assert len(skins) == 1 and len(skins[0]["joints"]) == n_bones
 
@@ -212,8 +250,9 @@ def test_fbx_round_trip_has_armature(ext, generator, tmp_path):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     body, obj, arm = make_rigged(ext, generator, {"stature": 1600.0}, "game_engine", name="FbxBody")
     path = tmp_path / "body.fbx"
-    assert "FINISHED" in bpy.ops.export_scene.fbx(filepath=str(path), object_types={"MESH", "ARMATURE"},
-                                                    add_leaf_bones=False)
+    assert "FINISHED" in bpy.ops.export_scene.fbx(
+        filepath=str(path), object_types={"MESH", "ARMATURE"}, add_leaf_bones=False
+    )
     bpy.ops.wm.read_factory_settings(use_empty=True)
     assert "FINISHED" in bpy.ops.import_scene.fbx(filepath=str(path))
     arms = [o for o in bpy.data.objects if o.type == "ARMATURE"]
@@ -236,5 +275,7 @@ def test_extreme_body_gets_a_valid_rig(ext, generator):
     # parents survived edit mode
     for i, n in enumerate(rig.names):
         p = rig.parents[i]
-        assert (arm.data.bones[n].parent.name if arm.data.bones[n].parent else None) == (rig.names[p] if p >= 0 else None)
+        assert (arm.data.bones[n].parent.name if arm.data.bones[n].parent else None) == (
+            rig.names[p] if p >= 0 else None
+        )
     bpy.ops.wm.read_factory_settings(use_empty=True)

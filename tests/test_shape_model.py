@@ -13,8 +13,8 @@ from bodysize_addon.shape_model import ShapeModel
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
     """A model trained on 120 female bodies (108 train / 12 test), and its population."""
-    from bodysize_build.population import save_population, synthesise
     from bodysize_addon.training import train
+    from bodysize_build.population import save_population, synthesise
 
     d = tmp_path_factory.mktemp("small")
     pop = synthesise("female", 120, seed=11)
@@ -66,8 +66,12 @@ def test_generated_training_body_is_close_to_it(small):
         v = gen.body_from_values(np.array([m[k] for k in KEYS]))
         errs.append(np.linalg.norm(rigid_align(v, pop.vertices[i]) - pop.vertices[i], axis=1).mean() * 1000)
     mean_body = gen.body_from_values(model.f_mean)
-    spread = np.mean([np.linalg.norm(rigid_align(mean_body, pop.vertices[i]) - pop.vertices[i], axis=1).mean()
-                      * 1000 for i in train_idx[:3]])
+    spread = np.mean(
+        [
+            np.linalg.norm(rigid_align(mean_body, pop.vertices[i]) - pop.vertices[i], axis=1).mean() * 1000
+            for i in train_idx[:3]
+        ]
+    )
     assert np.mean(errs) < 0.7 * spread  # the measurements explain much of the shape
 
 
