@@ -32,10 +32,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .assets import load_npz, rig_path
+from .assets import RIG_NAMES, load_npz, rig_path
 from .errors import BodysizeError
 
 N_BODY = 13380
+__all__ = ["N_BODY", "RIG_NAMES", "Rig", "bone_positions", "load_rig", "rig_file"]
 
 
 def rig_file(name: str) -> Path:
