@@ -1,4 +1,4 @@
-"""ANSUR II survey reader and the seeded train/test split (training time only).
+"""ANSUR II survey reader and the seeded train/test split (training: CLI and Blender Training sub-panel).
 
 Reads the US Army ANSUR II 2012 public CSVs, or any "ANSUR II-style" CSV
 whose header names the 26 measurements either by their ANSUR column names

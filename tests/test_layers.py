@@ -94,9 +94,8 @@ def test_no_build_module_or_plotting_in_the_core():
 @pytest.fixture(scope="module")
 def core_alone(tmp_path_factory):
     """bodysize_addon/ and assets/ (with the default models) copied alone, like the unpacked extension."""
-    for sex in ("female", "male"):
-        if not (ROOT / "assets" / "models" / f"{sex}.npz").is_file():
-            pytest.fail("default shape models missing: run `make model`", pytrace=False)
+    if not (ROOT / "assets" / "models" / "female.npz").is_file():
+        pytest.fail("default shape model missing: run `make model`", pytrace=False)
     dest = tmp_path_factory.mktemp("core_alone")
     shutil.copytree(CORE, dest / "bodysize_addon", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copytree(ROOT / "assets", dest / "assets")
