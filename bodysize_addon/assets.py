@@ -10,6 +10,7 @@ and what it should have been.
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -60,6 +61,8 @@ def load_npz(path, what: str = "file", required=(), missing_hint: str = "") -> d
     path = Path(path)
     if not path.is_file():
         raise BodysizeError(f"{what} not found: {path}{missing_hint}")
+    if not zipfile.is_zipfile(path):  # np.load would call any other file "pickled data"
+        raise BodysizeError(f"{path}: not a readable {what} (not an .npz file)")
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
