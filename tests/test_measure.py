@@ -7,12 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from bodysize_addon import cli, makehuman as mh
+from bodysize_addon import cli
 from bodysize_addon.errors import BodysizeError
 from bodysize_addon.keys import KEYS, KIND, RANGES
 from bodysize_addon.landmarks import load_landmarks
 from bodysize_addon.measure import KINDS, locate, measure, measure_with_contours
 from bodysize_addon.meshio import write_obj
+from bodysize_build import makehuman as mh
 
 TARGETS = {
     "male_heavy": ["macrodetails/universal-male-young-maxmuscle-maxweight.target.gz"],
@@ -71,8 +72,16 @@ def test_template_values_are_those_of_a_plausible_adult(values):
 
 
 def test_all_bodies_in_physical_range_and_heights_ordered(values):
-    order = ["stature", "cervicale_height", "acromion_height", "chest_height", "waist_height",
-             "buttock_height", "crotch_height", "knee_height"]
+    order = [
+        "stature",
+        "cervicale_height",
+        "acromion_height",
+        "chest_height",
+        "waist_height",
+        "buttock_height",
+        "crotch_height",
+        "knee_height",
+    ]
     for name, m in values.items():
         for k in KEYS:
             lo, hi = RANGES[k]
@@ -194,7 +203,6 @@ def test_bad_input_is_refused():
 
 
 def test_cli_prints_json_and_rejects_a_bad_file(tmp_path, template, capsys, monkeypatch):
-    monkeypatch.setattr(cli, "COMMAND_MODULES", [".measure"])
     body = write_obj(tmp_path / "body.obj", template.vertices)
     assert cli.main(["measure", str(body), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

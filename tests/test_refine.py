@@ -6,14 +6,15 @@ import numpy as np
 import pytest
 
 from bodysize_addon.errors import BodysizeError
+from bodysize_addon.gauges import gauge_gradient
 from bodysize_addon.keys import KEYS
 from bodysize_addon.measure import locate, measure
-from bodysize_addon.refine import gauge_gradient, refine
+from bodysize_addon.refine import refine
 
 
 @pytest.fixture(scope="module")
 def bodies():
-    from bodysize_addon.population import synthesise
+    from bodysize_build.population import synthesise
 
     return synthesise("female", 6, seed=3).vertices.astype(np.float64)
 
