@@ -1,8 +1,9 @@
 """Body Size: a Blender extension that builds a personalised human body from measurements.
 
-Registers the Blender layers (scene properties, preferences, ``operators``,
-``panels``) and the shipped presets folder; the work is done by the bpy-free
-core in ``bodysize_addon``.
+Registers the UI floor (scene properties, preferences, ``operators``,
+``panels``) and the shipped presets folder.  Below it, ``services`` (bpy, no
+UI classes) does the Blender-side work on top of the bpy-free core in
+``bodysize_addon``; imports only go downward (docs/architecture.md).
 """
 
 import os

@@ -15,8 +15,9 @@ import zlib
 import bpy
 from bpy.props import EnumProperty
 
+from . import properties
 from .bodysize_addon.keys import SEXES
-from .operators import engine
+from .services import session
 
 # Enum items must stay referenced from Python while Blender shows them.
 _items: dict = {s: [] for s in SEXES}
@@ -30,27 +31,25 @@ def _number(name: str) -> int:
 
 def refresh_model_items() -> None:
     for sex in SEXES:
-        items = [(engine.DEFAULT, "Shipped default", f"assets/models/{sex}.npz shipped with the extension", 0)]
-        for p in engine.trained_models(sex):
+        items = [(session.DEFAULT, "Shipped default", f"assets/models/{sex}.npz shipped with the extension", 0)]
+        for p in session.trained_models(sex):
             items.append((p.name, p.name[: -len(f".{sex}.npz")], f"Trained model {p}", _number(p.name)))
         _items[sex] = items
 
 
 def _female_items(self, context):
-    return _items["female"] or [(engine.DEFAULT, "Shipped default", "", 0)]
+    return _items["female"] or [(session.DEFAULT, "Shipped default", "", 0)]
 
 
 def _male_items(self, context):
-    return _items["male"] or [(engine.DEFAULT, "Shipped default", "", 0)]
+    return _items["male"] or [(session.DEFAULT, "Shipped default", "", 0)]
 
 
 def _on_change(self, context):
-    engine.forget_models()
+    session.forget_models()
     scene = getattr(context, "scene", None)
     if scene is not None and hasattr(scene, "bodysize"):
-        from .properties import refresh
-
-        refresh(scene.bodysize, context)
+        properties.refresh(scene.bodysize, context)
 
 
 class BODYSIZE_AP_preferences(bpy.types.AddonPreferences):

@@ -21,14 +21,15 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, PointerProperty
 
 from .bodysize_addon.errors import BodysizeError
 from .bodysize_addon.keys import KEYS, RANGES, SEXES
-from .operators import engine
-from .operators.rig import RIG_ITEMS
+from .services import session
+from .services.rig_object import RIG_ITEMS
+from .services.settings_io import MeasurementSet
 
 _guard = [0]  # > 0 while this module writes properties itself
 
 
-class _Quiet:
-    """``with _Quiet():`` property writes inside do not trigger the update callbacks."""
+class Quiet:
+    """``with Quiet():`` property writes inside do not trigger the update callbacks."""
 
     def __enter__(self):
         _guard[0] += 1
@@ -44,17 +45,17 @@ def label_of(key: str) -> str:
 def refresh(settings, context=None) -> None:
     """Recompute the unlocked values, their SDs and the plausibility line from the locked values."""
     context = context or bpy.context
-    given = {k: engine.to_mm(getattr(settings, k)) for k in KEYS if getattr(settings, f"{k}_lock")}
+    given = {k: session.to_mm(getattr(settings, k)) for k in KEYS if getattr(settings, f"{k}_lock")}
     try:
-        pred = engine.measurement_model(context, settings.sex).predict(given)
+        pred = session.measurement_model(context, settings.sex).predict(given)
     except BodysizeError as exc:
         settings.status = str(exc)
         return
-    with _Quiet():
+    with Quiet():
         for k in KEYS:
             if pred.source[k] != "input":
-                setattr(settings, k, engine.from_mm(pred.values[k]))
-            setattr(settings, f"{k}_sd", engine.from_mm(pred.sd[k]))
+                setattr(settings, k, session.from_mm(pred.values[k]))
+            setattr(settings, f"{k}_sd", session.from_mm(pred.sd[k]))
         pl = pred.plausibility
         if not given:
             settings.plausibility = "no inputs: population average"
@@ -68,24 +69,32 @@ def refresh(settings, context=None) -> None:
 
 def apply_values(settings, values: dict, sex: str | None = None, context=None) -> None:
     """Lock exactly the keys of ``values`` ({key: mm}), unlock the rest, set the sex, then refresh once."""
-    with _Quiet():
+    with Quiet():
         if sex is not None:
             settings.sex = sex
         for k in KEYS:
             locked = k in values
             setattr(settings, f"{k}_lock", locked)
             if locked:
-                setattr(settings, k, engine.from_mm(values[k]))
+                setattr(settings, k, session.from_mm(values[k]))
     refresh(settings, context)
 
 
 def locked_values(settings) -> dict:
     """{key: mm} of the locked keys (KEYS order)."""
-    return {k: engine.to_mm(getattr(settings, k)) for k in KEYS if getattr(settings, f"{k}_lock")}
+    return {k: session.to_mm(getattr(settings, k)) for k in KEYS if getattr(settings, f"{k}_lock")}
 
 
 def all_values(settings) -> dict:
-    return {k: engine.to_mm(getattr(settings, k)) for k in KEYS}
+    """{key: mm} of all 26 (inputs and predictions, KEYS order)."""
+    return {k: session.to_mm(getattr(settings, k)) for k in KEYS}
+
+
+def measurement_set(settings) -> MeasurementSet:
+    """The panel's values, locks, SDs and sex as plain data (for :mod:`.services.settings_io`)."""
+    return MeasurementSet(sex=settings.sex, values=all_values(settings),
+                          locked=frozenset(k for k in KEYS if getattr(settings, f"{k}_lock")),
+                          sd={k: session.to_mm(getattr(settings, f"{k}_sd")) for k in KEYS})
 
 
 def _make_value_update(key):
@@ -93,7 +102,7 @@ def _make_value_update(key):
         if _guard[0]:
             return
         if not getattr(self, f"{key}_lock"):
-            with _Quiet():
+            with Quiet():
                 setattr(self, f"{key}_lock", True)  # the user typed a value: it is an input now
         refresh(self, context)
     return update
@@ -111,7 +120,7 @@ def _on_sex(self, context):
 
 def _settings_class():
     """Build the PropertyGroup class: three properties per key, defaults = the female ANSUR mean."""
-    mean, sd = engine.population_mean("female")
+    mean, sd = session.population_mean("female")
     ann = {
         "sex": EnumProperty(name="Sex", items=[(s, s.capitalize(), f"{s.capitalize()} body and statistics")
                                                for s in SEXES], default="female", update=_on_sex),
@@ -138,14 +147,14 @@ def _settings_class():
         lo, hi = RANGES[k]
         ann[k] = FloatProperty(
             name=label_of(k), subtype="DISTANCE", unit="LENGTH", precision=4,
-            default=engine.from_mm(mean[k]), min=engine.from_mm(lo), max=engine.from_mm(hi),
+            default=session.from_mm(mean[k]), min=session.from_mm(lo), max=session.from_mm(hi),
             description=f"{label_of(k)} (locked: your value; unlocked: predicted from the locked ones)",
             update=_make_value_update(k))
         ann[f"{k}_lock"] = BoolProperty(name=f"Lock {label_of(k)}", default=False, update=_on_lock,
                                         description="Locked: use this value as an input; "
                                                     "unlocked: predict it from the locked ones")
         ann[f"{k}_sd"] = FloatProperty(name=f"{label_of(k)} SD", subtype="DISTANCE", unit="LENGTH",
-                                       default=engine.from_mm(sd[k]), options={"HIDDEN", "SKIP_SAVE"})
+                                       default=session.from_mm(sd[k]), options={"HIDDEN", "SKIP_SAVE"})
     return type("BODYSIZE_PG_settings", (bpy.types.PropertyGroup,), {"__annotations__": ann,
                                                                      "__doc__": "Body Size panel settings"})
 

@@ -1,7 +1,7 @@
-"""Blender operators: thin bpy layers over ``bodysize_addon``.
+"""Blender operators: the ``bodysize.*`` operators, thin UI over :mod:`..services`.
 
-``body_object`` builds the body object with the data API (also used by the
-headless batch script); the other modules hold the ``bodysize.*`` operators.
+Each module holds the operators of one job and its ``classes`` tuple; the
+work (objects, export, training, files) is in ``services``, below this floor.
 """
 
 from . import body_ops, export_body, io_measurements, presets, train_model

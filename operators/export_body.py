@@ -1,8 +1,8 @@
 """Export the active generated body, with its rig, as GLB or FBX from the panel.
 
-Thin wrappers over Blender's own exporters (``export_scene.gltf``,
-``export_scene.fbx``): only the body and its armature are exported, whatever
-else the scene holds, and the user's selection is restored afterwards.
+The export itself is :func:`..services.export.export` (the same call the batch
+script makes): only the body and its armature are exported, whatever else the
+scene holds, and the user's selection is restored afterwards.
 """
 
 from __future__ import annotations
@@ -11,18 +11,8 @@ import bpy
 from bpy.props import EnumProperty
 from bpy_extras.io_utils import ExportHelper
 
-from .body_object import PROP
-
-
-def body_and_rig(context):
-    """(body mesh object, its armature or None) for the active object, or (None, None)."""
-    obj = context.active_object
-    if obj is not None and obj.type == "ARMATURE":
-        obj = next((c for c in obj.children if c.type == "MESH" and PROP in c), None)
-    if obj is None or obj.type != "MESH" or PROP not in obj:
-        return None, None
-    arm = obj.parent if obj.parent is not None and obj.parent.type == "ARMATURE" else None
-    return obj, arm
+from ..services import export
+from ..services.body_object import body_and_rig
 
 
 class BODYSIZE_OT_export_body(bpy.types.Operator, ExportHelper):
@@ -42,7 +32,7 @@ class BODYSIZE_OT_export_body(bpy.types.Operator, ExportHelper):
 
     @classmethod
     def poll(cls, context):
-        return body_and_rig(context)[0] is not None
+        return body_and_rig(context.active_object)[0] is not None
 
     def check(self, context):
         # keep the file name's extension in step with the chosen format
@@ -54,39 +44,15 @@ class BODYSIZE_OT_export_body(bpy.types.Operator, ExportHelper):
         return False
 
     def execute(self, context):
-        body, arm = body_and_rig(context)
+        body, arm = body_and_rig(context.active_object)
         if body is None:
             self.report({"ERROR"}, "select a body made by Body Size (or its armature) to export")
             return {"CANCELLED"}
         self.check(context)
-        view_layer = context.view_layer
-        previous = [o for o in view_layer.objects if o.select_get()]
-        active = view_layer.objects.active
         try:
-            for o in previous:
-                o.select_set(False)
-            for o in (body, arm):
-                if o is not None:
-                    o.select_set(True)
-            view_layer.objects.active = body
-            if self.file_format == "GLB":
-                result = bpy.ops.export_scene.gltf(filepath=self.filepath, export_format="GLB",
-                                                   use_selection=True, export_extras=True, export_materials="NONE")
-            else:
-                result = bpy.ops.export_scene.fbx(filepath=self.filepath, use_selection=True,
-                                                  object_types={"MESH", "ARMATURE"}, add_leaf_bones=False)
+            export.export(self.filepath, self.file_format, objects=(body, arm))
         except RuntimeError as exc:
             self.report({"ERROR"}, f"{self.filepath}: {exc}")
-            return {"CANCELLED"}
-        finally:
-            for o in (body, arm):
-                if o is not None:
-                    o.select_set(False)
-            for o in previous:
-                o.select_set(True)
-            view_layer.objects.active = active
-        if "FINISHED" not in result:
-            self.report({"ERROR"}, f"{self.filepath}: the exporter did not finish")
             return {"CANCELLED"}
         self.report({"INFO"}, f"wrote {self.filepath}")
         return {"FINISHED"}

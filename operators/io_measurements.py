@@ -1,94 +1,34 @@
-"""Import/export of the panel's measurement set as JSON or CSV (millimetres).
+"""Import/export of the panel's measurement set as JSON or CSV (millimetres): the File menu operators.
 
-JSON export writes ``{key: mm}`` of the locked keys, the file the command line
-``python -m bodysize_addon generate --measurements`` reads; with "Include
-Predicted" it writes the ``predict`` format ``{key: {"value", "sd", "source"}}``
-for all 26 (importing it locks only the ``"source": "input"`` ones).  The sex
-is not written into the JSON, because the core reader rejects unknown keys;
-the importer accepts an optional ``"sex"`` entry anyway.
-
-CSV export writes a header and one row: ``sex`` then the keys (locked keys
-only, or all 26 with "Include Predicted"), the column layout of the batch
-script's people CSV.  Import reads the first data row; empty cells are
-unlocked.
+The file formats and their readers/writers are :mod:`..services.settings_io`
+(pure Python); these operators only move the panel's values in and out
+(:func:`..properties.measurement_set`, :func:`..properties.apply_values`)
+and report problems.
 """
 
 from __future__ import annotations
 
-import csv
-import json
 from pathlib import Path
 
 import bpy
 from bpy.props import BoolProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
+from .. import properties
 from ..bodysize_addon.errors import BodysizeError
-from ..bodysize_addon.keys import KEYS, SEXES, check_values
-from . import engine
-
-
-def _props():
-    from .. import properties
-
-    return properties
+from ..services import settings_io
 
 
 def write_json(path, settings, include_predicted=False) -> None:
-    props = _props()
-    if include_predicted:
-        data = {k: {"value": round(engine.to_mm(getattr(settings, k)), 3),
-                    "sd": round(engine.to_mm(getattr(settings, f"{k}_sd")), 3),
-                    "source": "input" if getattr(settings, f"{k}_lock") else "predicted"} for k in KEYS}
-    else:
-        data = {k: round(v, 3) for k, v in props.locked_values(settings).items()}
-    Path(path).write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
-
-
-def read_json(path) -> tuple[dict, str | None]:
-    """({key: mm} inputs, sex or None) from a measurement JSON file."""
-    from ..bodysize_addon.generate import read_measurement_set
-
-    values, sex = read_measurement_set(path)
-    return check_values(values), sex
+    settings_io.write_json(path, properties.measurement_set(settings), include_predicted)
 
 
 def write_csv(path, settings, include_predicted=False) -> None:
-    props = _props()
-    values = props.all_values(settings) if include_predicted else props.locked_values(settings)
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(["sex", *values])
-        w.writerow([settings.sex, *(f"{v:.3f}" for v in values.values())])
+    settings_io.write_csv(path, properties.measurement_set(settings), include_predicted)
 
 
-def read_csv(path) -> tuple[dict, str | None]:
-    """({key: mm}, sex or None) from the first data row of a CSV with a header of keys (and optionally sex, id)."""
-    path = Path(path)
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.reader(fh))
-    except FileNotFoundError:
-        raise BodysizeError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise BodysizeError(f"{path}: cannot read ({exc.__class__.__name__})") from None
-    rows = [r for r in rows if any(c.strip() for c in r)]
-    if len(rows) < 2:
-        raise BodysizeError(f"{path}: expected a header row and one row of values")
-    header = [h.strip() for h in rows[0]]
-    row = rows[1] + [""] * (len(header) - len(rows[1]))
-    values, sex = {}, None
-    for h, cell in zip(header, row):
-        cell = cell.strip()
-        if h == "sex":
-            sex = cell or None
-            if sex is not None and sex not in SEXES:
-                raise BodysizeError(f"{path}: unknown sex {sex!r}: expected 'female' or 'male'")
-        elif h == "id":
-            continue
-        elif cell:
-            values[h] = cell  # check_values names unknown columns and non-numeric cells
-    return check_values(values), sex
+read_json = settings_io.read_json
+read_csv = settings_io.read_csv
 
 
 class _ExportBase(ExportHelper):
@@ -116,7 +56,7 @@ class _ImportBase(ImportHelper):
         except BodysizeError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        _props().apply_values(context.scene.bodysize, values, sex=sex, context=context)
+        properties.apply_values(context.scene.bodysize, values, sex=sex, context=context)
         self.report({"INFO"}, f"{len(values)} measurements from {Path(self.filepath).name}")
         return {"FINISHED"}
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import bpy
 from bl_operators.presets import AddPresetBase
 
+from .. import properties
 from ..bodysize_addon.keys import KEYS
 
 PRESET_SUBDIR = "bodysize"
@@ -34,8 +35,6 @@ class BODYSIZE_OT_preset_add(AddPresetBase, bpy.types.Operator):
         recomputed by the update callbacks when the preset runs.  Setting a
         value locks it (the panel's rule), so the file needs no lock lines.
         """
-        from .. import properties
-
         s = context.scene.bodysize
         lines = ["import bpy", "s = bpy.context.scene.bodysize",
                  f"for k in {list(KEYS)!r}:", "    setattr(s, k + '_lock', False)",

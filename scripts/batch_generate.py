@@ -21,7 +21,6 @@ so every file holds exactly one body. See docs/batch.md.
 from __future__ import annotations
 
 import argparse
-import csv
 import importlib.util
 import re
 import sys
@@ -33,7 +32,7 @@ import bpy
 ROOT = Path(__file__).resolve().parent.parent  # the extension / repository root
 PACKAGE = "bodysize_batch_ext"  # private name: never clashes with an enabled bl_ext.* copy
 
-FORMATS = {"glb": ".glb", "fbx": ".fbx", "obj": ".obj", "blend": ".blend"}
+FORMATS = ("glb", "fbx", "obj", "blend")  # the keys of services.export.FORMATS (argparse runs before the import)
 EXIT_OK, EXIT_ROWS_FAILED, EXIT_USAGE = 0, 1, 2
 
 
@@ -79,33 +78,13 @@ def parse_args(args: list[str]) -> argparse.Namespace:
     return parser.parse_args(args)
 
 
-def read_rows(path: Path, keys) -> list[dict]:
-    """Rows of the CSV as dicts; raises UsageError when the file as a whole is unusable."""
+def read_rows(path: Path, settings_io) -> list:
+    """The CSV's data rows (``settings_io.Row``); raises UsageError when the file as a whole is unusable."""
     try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            reader = csv.DictReader(fh)
-            header = reader.fieldnames
-            if not header:
-                raise UsageError(f"{path}: empty CSV (no header line)")
-            columns = [c.strip() for c in header]
-            unknown = [c for c in columns if c not in ("id", "sex") and c not in keys]
-            if unknown:
-                raise UsageError(f"{path}: unknown column(s) {', '.join(map(repr, unknown))}; "
-                                 f"expected id, sex and measurement keys ({', '.join(keys)})")
-            if "sex" not in columns:
-                raise UsageError(f"{path}: no 'sex' column")
-            if len(set(columns)) != len(columns):
-                raise UsageError(f"{path}: duplicate column names")
-            rows = []
-            for raw in reader:
-                row = {c.strip(): v for c, v in raw.items() if c is not None}
-                if None in raw:  # more cells than header columns
-                    row["__extra__"] = raw[None]
-                rows.append((reader.line_num, row))
-    except UsageError:
-        raise
-    except (OSError, UnicodeDecodeError, csv.Error) as ex:
-        raise UsageError(f"cannot read {path}: {ex}") from None
+        columns, rows = settings_io.read_table(path)
+        settings_io.check_columns(path, columns, require_sex=True)
+    except settings_io.BodysizeError as ex:  # one line naming the file and the problem
+        raise UsageError(str(ex)) from None
     if not rows:
         raise UsageError(f"{path}: no data rows")
     return rows
@@ -116,71 +95,15 @@ def safe_name(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("._") or "body"
 
 
-def row_request(row: dict, keys, check_sex, check_value, error_type):
-    """(sex, {key: mm}) from a CSV row; all problems of the row in one BodysizeError."""
-    problems = []
-    if "__extra__" in row:
-        problems.append(f"{len(row['__extra__'])} cell(s) more than header columns")
-    sex = (row.get("sex") or "").strip().lower()
-    try:
-        check_sex(sex)
-    except error_type as ex:
-        problems.append(str(ex))
-    given = {}
-    for key in keys:
-        cell = (row.get(key) or "").strip()
-        if not cell:
-            continue
-        try:
-            given[key] = check_value(key, cell)
-        except error_type as ex:
-            problems.append(str(ex))
-    if problems:
-        raise error_type("; ".join(problems))
-    return sex, given
-
-
 def clear_scene() -> None:
     """Remove every object (and the mesh/curve data they leave unused)."""
     for obj in list(bpy.data.objects):
         bpy.data.objects.remove(obj)
-    for coll in (bpy.data.meshes, bpy.data.armatures, bpy.data.curves, bpy.data.cameras, bpy.data.lights, bpy.data.materials):
+    for coll in (bpy.data.meshes, bpy.data.armatures, bpy.data.curves, bpy.data.cameras, bpy.data.lights,
+                 bpy.data.materials):
         for block in list(coll):
             if block.users == 0:
                 coll.remove(block)
-
-
-def remove_body(obj) -> None:
-    arm = obj.parent if obj.parent is not None and obj.parent.type == "ARMATURE" else None
-    if arm is not None:
-        data = arm.data
-        bpy.data.objects.remove(arm)
-        if data.users == 0:
-            bpy.data.armatures.remove(data)
-    mesh = obj.data
-    bpy.data.objects.remove(obj)
-    if mesh is not None and mesh.users == 0:
-        bpy.data.meshes.remove(mesh)
-
-
-def export(path: Path, fmt: str) -> None:
-    """Export the whole (one-body) scene with Blender's own exporter."""
-    p = str(path)
-    if fmt == "glb":
-        # extras: the measurement set (custom property "bodysize") travels with the file.
-        result = bpy.ops.export_scene.gltf(filepath=p, export_format="GLB", use_selection=False,
-                                           export_extras=True, export_materials="NONE")
-    elif fmt == "fbx":
-        result = bpy.ops.export_scene.fbx(filepath=p, use_selection=False, object_types={"MESH", "ARMATURE"},
-                                          add_leaf_bones=False)
-    elif fmt == "obj":
-        result = bpy.ops.wm.obj_export(filepath=p, export_selected_objects=False, export_materials=False)
-    elif fmt == "blend":
-        result = bpy.ops.wm.save_as_mainfile(filepath=p, copy=True)
-    else:  # argparse choices make this unreachable
-        raise ValueError(f"unknown format {fmt!r}")
-    if "FINISHED" not in result or not path.is_file():
-        raise RuntimeError(f"{fmt} export did not write {path}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -192,14 +115,15 @@ def run(args: argparse.Namespace) -> int:
     ext = load_extension()
     from importlib import import_module
 
-    keys_mod = import_module(f"{PACKAGE}.bodysize_addon.keys")
     errors_mod = import_module(f"{PACKAGE}.bodysize_addon.errors")
     generate_mod = import_module(f"{PACKAGE}.bodysize_addon.generate")
-    body_object = import_module(f"{PACKAGE}.operators.body_object")
-    rig_mod = import_module(f"{PACKAGE}.operators.rig") if args.rig != "none" else None
-    keys, error_type = keys_mod.KEYS, errors_mod.BodysizeError
+    settings_io = import_module(f"{PACKAGE}.services.settings_io")
+    body_object = import_module(f"{PACKAGE}.services.body_object")
+    services_generate = import_module(f"{PACKAGE}.services.generate")
+    export = import_module(f"{PACKAGE}.services.export")
+    error_type = errors_mod.BodysizeError
 
-    rows = read_rows(args.csv, keys)
+    rows = read_rows(args.csv, settings_io)
     try:
         args.out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as ex:
@@ -207,20 +131,20 @@ def run(args: argparse.Namespace) -> int:
 
     clear_scene()
     generators: dict = {}  # sex -> Generator (or the exception its set-up raised)
-    ext_suffix = FORMATS[args.format]
+    ext_suffix = export.FORMATS[args.format]
     used_names: set[str] = set()
     n, ok, failed = len(rows), 0, []
     t_start = time.perf_counter()
     print(f"bodysize batch: {n} row(s) from {args.csv} -> {args.out_dir} ({args.format}, "
           f"{'no refinement' if args.no_refine else 'refined'}, rig {args.rig}; extension at {Path(ext.__file__).parent})",
           flush=True)
-    for i, (line, row) in enumerate(rows, start=1):
-        ident = (row.get("id") or "").strip() or f"row{i}"
-        label = f"[{i}/{n}] row {i} (line {line}) id={ident} sex={(row.get('sex') or '').strip() or '?'}"
+    for i, row in enumerate(rows, start=1):
+        ident = row.get("id") or f"row{i}"
+        label = f"[{i}/{n}] row {i} (line {row.line}) id={ident} sex={row.get('sex') or '?'}"
         t0 = time.perf_counter()
         obj = None
         try:
-            sex, given = row_request(row, keys, keys_mod.check_sex, keys_mod.check_value, error_type)
+            sex, given = settings_io.parse_row(row, require_sex=True)
             name = safe_name(ident)
             if name in used_names:
                 raise error_type(f"duplicate id {ident!r} (file name {name}{ext_suffix} already written)")
@@ -234,12 +158,10 @@ def run(args: argparse.Namespace) -> int:
             if isinstance(gen, Exception):
                 raise gen
             body = gen.generate(given, refine=not args.no_refine)
-            obj = body_object.create_body_object(bpy.context.scene.collection, body, name=name, sex=sex,
-                                                  select=False)
-            if rig_mod is not None:
-                rig_mod.add_rig(obj, body.vertices, args.rig)
+            obj = services_generate.add_body(bpy.context.scene.collection, body, name=name, sex=sex, rig=args.rig,
+                                             select=False)
             out = args.out_dir / f"{name}{ext_suffix}"
-            export(out, args.format)
+            export.export(out, args.format)
             used_names.add(name)
             ok += 1
             ms = (time.perf_counter() - t0) * 1000
@@ -255,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
         finally:
             if obj is not None:
                 try:
-                    remove_body(obj)
+                    body_object.remove_body(obj)
                 except ReferenceError:
                     pass
     total = time.perf_counter() - t_start

@@ -3,7 +3,7 @@
     .venv/bin/python scripts/render_posed.py --out docs/img/posed.png
 
 The body (female, stature 1650, waist 740 mm) gets the default rig through
-``operators.rig.add_rig``; a few pose bones are rotated, the deformed mesh
+``services.rig_object.add_rig``; a few pose bones are rotated, the deformed mesh
 is read from the evaluated depsgraph (Armature modifier applied) and drawn
 with ``scripts/render.py`` together with the posed skeleton (red lines on
 top; face and finger bones left out for legibility).
@@ -52,8 +52,8 @@ def main(argv=None) -> int:
     module = importlib.util.module_from_spec(spec)
     sys.modules[PKG] = module
     spec.loader.exec_module(module)
-    rig_ops = importlib.import_module(f"{PKG}.operators.rig")
-    body_object = importlib.import_module(f"{PKG}.operators.body_object")
+    rig_ops = importlib.import_module(f"{PKG}.services.rig_object")
+    body_object = importlib.import_module(f"{PKG}.services.body_object")
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     body = Generator("female").generate({"stature": 1650.0, "waist_girth": 740.0}, refine=True)

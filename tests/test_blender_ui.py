@@ -400,7 +400,7 @@ def test_measure_selected_rejects_wrong_mesh(ext, body):
 
 
 def test_failed_creation_leaves_nothing(ext, body, monkeypatch):
-    from bodysize_ext.operators import body_object
+    from bodysize_ext.services import body_object
 
     counts = (len(bpy.data.objects), len(bpy.data.meshes))
 
@@ -426,7 +426,7 @@ def test_failed_creation_leaves_nothing(ext, body, monkeypatch):
 def test_training_operator(ext, settings, tmp_path):
     from bodysize_ext import preferences
     from bodysize_ext.bodysize_addon.meshio import write_obj
-    from bodysize_ext.operators import engine
+    from bodysize_ext.services import session
 
     empty = tmp_path / "empty"
     empty.mkdir()
@@ -436,28 +436,28 @@ def test_training_operator(ext, settings, tmp_path):
         bpy.ops.bodysize.train_model("INVOKE_DEFAULT", directory=str(empty), sex="female", name="t")
     assert not bpy.context.window_manager.bodysize_training.running
     # ten bodies of varied build, decoded (unrefined) from the shipped model, as registered meshes
-    gen = engine.generator(bpy.context, "female")
+    gen = session.generator(bpy.context, "female")
     rng = np.random.default_rng(1)
-    mm_model = engine.measurement_model(bpy.context, "female")
+    mm_model = session.measurement_model(bpy.context, "female")
     samples = rng.multivariate_normal(mm_model.mean, mm_model.cov, size=10)
     meshes = tmp_path / "meshes"
     meshes.mkdir()
     for i, values in enumerate(samples):
         write_obj(meshes / f"b{i:02d}.obj", gen.body_from_values(values))
-    from bodysize_ext.operators.train_model import TrainJob
+    from bodysize_ext.services.training import TrainJob
 
     job = TrainJob("female", meshes, None, tmp_path / "cancelled.female.npz")
     job.cancel.set()  # what Esc does in the modal operator
     job.run()
     assert job.done and job.error == "cancelled" and not list(tmp_path.glob("cancelled*"))
     assert bpy.ops.bodysize.train_model(directory=str(meshes), sex="female", name="tiny") == {"FINISHED"}
-    out = engine.models_dir() / "tiny.female.npz"
+    out = session.models_dir() / "tiny.female.npz"
     assert out.is_file() and "trained tiny.female.npz" in bpy.context.window_manager.bodysize_training.status
     prefs = bpy.context.preferences.addons[PKG].preferences
     assert "tiny.female.npz" in [i[0] for i in preferences._items["female"]]
     prefs.female_model = "tiny.female.npz"
     try:
-        assert engine.model_choice(bpy.context, "female")[0] == str(out)
+        assert session.model_choice(bpy.context, "female")[0] == str(out)
         set_inputs(settings, {"stature": 1700.0})
         assert bpy.ops.bodysize.generate(refine=False, name="Tiny") == {"FINISHED"}
         assert bpy.context.active_object.name.startswith("Tiny")

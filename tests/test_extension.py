@@ -111,7 +111,7 @@ def test_manifest_wheels_and_platforms_agree():
     excludes = manifest["build"]["paths_exclude_pattern"]
     matcher = tool.PathPatternMatch(excludes)
     for shipped in ("assets/models/female.npz", "assets/models/", "scripts/batch_generate.py", "__init__.py",
-                    "bodysize_addon/generate.py", "operators/body_object.py"):
+                    "bodysize_addon/generate.py", "services/body_object.py"):
         assert not matcher.test_path(shipped), shipped
     for dropped in ("tests/", "docs/", "scripts/demo.py", ".venv/", "build/", "Makefile", ".git/",
                     "bodysize_addon/__pycache__/", "dist/", "requirements.txt"):
@@ -163,8 +163,8 @@ def test_zip_contents(built_zip):
     for required in ("blender_manifest.toml", "__init__.py", "assets/models/female.npz", "assets/models/male.npz",
                      "assets/template.npz", "assets/regions.npz", "bodysize_addon/generate.py",
                      "assets/rig_default.npz", "assets/rig_game_engine.npz", "bodysize_addon/rig.py",
-                     "operators/rig.py",
-                     "operators/body_object.py", "scripts/batch_generate.py", *(w.lstrip("./") for w in wheels)):
+                     "services/rig_object.py",
+                     "services/body_object.py", "scripts/batch_generate.py", *(w.lstrip("./") for w in wheels)):
         assert required in names, required
     for name in names:
         assert not name.startswith(("tests/", "docs/", ".venv/", "build/", ".git", "dist/")), name

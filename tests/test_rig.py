@@ -3,7 +3,7 @@
 The core half (bones inside the body) is numpy only; the Blender half uses
 the ``bpy`` module in this process, loading the repository root as a private
 package (``bodysize_rig_ext``, as ``tests/test_blender_ui.py`` does) without
-registering the add-on: ``operators.rig.add_rig`` only needs the data API.
+registering the add-on: ``services.rig_object.add_rig`` only needs the data API.
 """
 
 from __future__ import annotations
@@ -112,7 +112,7 @@ def ext():
     spec.loader.exec_module(module)
     import importlib as il
 
-    yield {"rig": il.import_module(f"{PKG}.operators.rig"), "body": il.import_module(f"{PKG}.operators.body_object")}
+    yield {"rig": il.import_module(f"{PKG}.services.rig_object"), "body": il.import_module(f"{PKG}.services.body_object")}
     for name in [m for m in sys.modules if m == PKG or m.startswith(PKG + ".")]:
         del sys.modules[name]
 

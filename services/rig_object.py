@@ -1,4 +1,4 @@
-"""Armature for a generated body, built with the data API (no ``bpy.ops`` but the edit-mode switch).
+"""The armature object of a generated body, built with the data API (no ``bpy.ops`` but the edit-mode switch).
 
 Bone heads/tails/rolls/parents come from :func:`bodysize_addon.rig.bone_positions`
 (numpy, no bpy); this module only creates the Blender objects:

@@ -2,7 +2,7 @@
 
 No ``bpy.ops`` here: the functions work without a window or a 3D view, so the
 headless batch script (``scripts/batch_generate.py``) calls them as well as
-the Generate and Show Tape Lines operators.
+the Generate, Measure Selected, Show Tape Lines and Export Body operators.
 
 Object layout (documented in ``docs/blender.md``): a mesh in metres, Z up,
 facing -Y, feet on z = 0, smooth shaded, UV map ``UVMap`` from the template,
@@ -130,6 +130,59 @@ def create_body_object(context_or_collection, body, name: str = "Body", *, sex: 
         except RuntimeError:
             pass  # the collection is not in this view layer: nothing to select
     return obj
+
+
+def remove_body(obj: bpy.types.Object) -> None:
+    """Delete a body object, its armature parent (if any) and the data they leave unused."""
+    arm = obj.parent if obj.parent is not None and obj.parent.type == "ARMATURE" else None
+    if arm is not None:
+        data = arm.data
+        bpy.data.objects.remove(arm)
+        if data.users == 0:
+            bpy.data.armatures.remove(data)
+    mesh = obj.data
+    bpy.data.objects.remove(obj)
+    if mesh is not None and mesh.users == 0:
+        bpy.data.meshes.remove(mesh)
+
+
+def body_and_rig(obj) -> tuple:
+    """(body mesh object, its armature or None) for ``obj`` (a body or its armature), or (None, None).
+
+    A body is a mesh object carrying the ``obj["bodysize"]`` measurement set.
+    """
+    if obj is not None and obj.type == "ARMATURE":
+        obj = next((c for c in obj.children if c.type == "MESH" and PROP in c), None)
+    if obj is None or obj.type != "MESH" or PROP not in obj:
+        return None, None
+    arm = obj.parent if obj.parent is not None and obj.parent.type == "ARMATURE" else None
+    return obj, arm
+
+
+def local_vertices(obj: bpy.types.Object) -> np.ndarray:
+    """(n, 3) float64 mesh (object-local) coordinates of a mesh object's vertices, metres."""
+    mesh = obj.data
+    co = np.empty(len(mesh.vertices) * 3, dtype=np.float64)
+    mesh.vertices.foreach_get("co", co)
+    return co.reshape(-1, 3)
+
+
+def world_vertices(obj: bpy.types.Object) -> np.ndarray:
+    """(n, 3) float64 world coordinates of a mesh object's vertices, metres (modifiers not applied)."""
+    m = np.array(obj.matrix_world, dtype=np.float64)
+    return local_vertices(obj) @ m[:3, :3].T + m[:3, 3]
+
+
+def body_mesh_problem(obj) -> str | None:
+    """None when ``obj`` is a mesh in the template topology, else a one-line reason it is not."""
+    if obj is None:
+        return "select a body mesh first (no active object)"
+    if obj.type != "MESH":
+        return f"{obj.name} is a {obj.type.lower()}, not a mesh"
+    n = len(obj.data.vertices)
+    if n != N_VERTICES:
+        return f"{obj.name} has {n} vertices; a body in the template topology has {N_VERTICES}"
+    return None
 
 
 def tape_lines_of(body_obj: bpy.types.Object) -> list:

@@ -1,4 +1,4 @@
-"""Blender-side access to the core: cached models, preferences, unit conversion.
+"""The Blender session's access to the core: cached models, preferences, unit conversion.
 
 The expensive core objects (shape models, measurement models, Generators)
 are built once per (sex, model, measurement model) and kept in module-level
@@ -84,13 +84,21 @@ def model_choice(context, sex: str) -> tuple[str | None, str]:
     return path, prefs.measurement_model.lower()
 
 
+def _default_model_path(sex: str) -> Path:
+    # TEMP until arch-core merges: bodysize_addon.assets.default_model_path is the one resolver.
+    try:
+        from ..bodysize_addon.assets import default_model_path
+    except ImportError:
+        from ..bodysize_addon.train import default_model_path
+    return default_model_path(sex)
+
+
 def _shape_model(sex: str, path: str | None):
     from ..bodysize_addon.shape_model import ShapeModel
-    from ..bodysize_addon.train import default_model_path
 
     key = (sex, path)
     if key not in _shape_models:
-        _shape_models[key] = ShapeModel.load(path or default_model_path(sex))
+        _shape_models[key] = ShapeModel.load(path or _default_model_path(sex))
     return _shape_models[key]
 
 

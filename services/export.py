@@ -1,0 +1,71 @@
+"""The one export call: a body (and its rig) to glTF binary, FBX, OBJ or .blend with Blender's exporters.
+
+Used by the panel's Export Body operator (the active body and its armature,
+whatever else the scene holds) and by ``scripts/batch_generate.py`` (the
+whole one-body scene), so both write files with the same exporter options:
+
+- GLB: ``export_scene.gltf`` with extras (the ``obj["bodysize"]``
+  measurement set travels as glTF extras), no materials;
+- FBX: ``export_scene.fbx``, meshes and armatures, no leaf bones (the
+  vertex groups travel as skin weights);
+- OBJ: ``wm.obj_export`` without materials (mesh only);
+- BLEND: a copy of the current file (``wm.save_as_mainfile(copy=True)``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import bpy
+
+FORMATS = {"glb": ".glb", "fbx": ".fbx", "obj": ".obj", "blend": ".blend"}  # format -> file name extension
+
+
+def export(path, fmt: str, objects=None) -> None:
+    """Write ``path`` in format ``fmt`` (a key of :data:`FORMATS`, any case).
+
+    objects: the objects to export (e.g. a body and its armature), selected
+    for the exporter and the user's selection and active object restored
+    afterwards; None exports the whole scene.  The .blend format always
+    saves the whole file.  Raises RuntimeError when the exporter fails or
+    writes no file.
+    """
+    fmt = fmt.lower()
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown export format {fmt!r}: choose one of {', '.join(FORMATS)}")
+    path = Path(path)
+    if objects is None:
+        result = _export(str(path), fmt, selected=False)
+    else:
+        view_layer = bpy.context.view_layer
+        previous = [o for o in view_layer.objects if o.select_get()]
+        active = view_layer.objects.active
+        objects = [o for o in objects if o is not None]
+        try:
+            for o in previous:
+                o.select_set(False)
+            for o in objects:
+                o.select_set(True)
+            if objects:
+                view_layer.objects.active = objects[0]
+            result = _export(str(path), fmt, selected=True)
+        finally:
+            for o in objects:
+                o.select_set(False)
+            for o in previous:
+                o.select_set(True)
+            view_layer.objects.active = active
+    if "FINISHED" not in result or not path.is_file():
+        raise RuntimeError(f"{fmt} export did not write {path}")
+
+
+def _export(path: str, fmt: str, selected: bool) -> set:
+    if fmt == "glb":
+        return bpy.ops.export_scene.gltf(filepath=path, export_format="GLB", use_selection=selected,
+                                         export_extras=True, export_materials="NONE")
+    if fmt == "fbx":
+        return bpy.ops.export_scene.fbx(filepath=path, use_selection=selected, object_types={"MESH", "ARMATURE"},
+                                        add_leaf_bones=False)
+    if fmt == "obj":
+        return bpy.ops.wm.obj_export(filepath=path, export_selected_objects=selected, export_materials=False)
+    return bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
