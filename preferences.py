@@ -55,16 +55,28 @@ def _on_change(self, context):
 class BODYSIZE_AP_preferences(bpy.types.AddonPreferences):
     bl_idname = __package__
 
-    female_model: EnumProperty(name="Female Shape Model", items=_female_items, update=_on_change,
-                               description="Shape model used for female bodies")
-    male_model: EnumProperty(name="Male Shape Model", items=_male_items, update=_on_change,
-                             description="Shape model used for male bodies")
+    female_model: EnumProperty(
+        name="Female Shape Model",
+        items=_female_items,
+        update=_on_change,
+        description="Shape model used for female bodies",
+    )
+    male_model: EnumProperty(
+        name="Male Shape Model", items=_male_items, update=_on_change, description="Shape model used for male bodies"
+    )
     measurement_model: EnumProperty(
         name="Measurement Model",
-        items=[("ANSUR", "ANSUR II", "Predict missing measurements from the ANSUR II survey statistics"),
-               ("POPULATION", "Population", "Predict from the statistics embedded in the shape model "
-                                            "(its training population or survey CSV)")],
-        default="ANSUR", update=_on_change)
+        items=[
+            ("ANSUR", "ANSUR II", "Predict missing measurements from the ANSUR II survey statistics"),
+            (
+                "POPULATION",
+                "Population",
+                "Predict from the statistics embedded in the shape model " "(its training population or survey CSV)",
+            ),
+        ],
+        default="ANSUR",
+        update=_on_change,
+    )
 
     def draw(self, context):
         layout = self.layout

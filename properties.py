@@ -92,9 +92,12 @@ def all_values(settings) -> dict:
 
 def measurement_set(settings) -> MeasurementSet:
     """The panel's values, locks, SDs and sex as plain data (for :mod:`.services.settings_io`)."""
-    return MeasurementSet(sex=settings.sex, values=all_values(settings),
-                          locked=frozenset(k for k in KEYS if getattr(settings, f"{k}_lock")),
-                          sd={k: session.to_mm(getattr(settings, f"{k}_sd")) for k in KEYS})
+    return MeasurementSet(
+        sex=settings.sex,
+        values=all_values(settings),
+        locked=frozenset(k for k in KEYS if getattr(settings, f"{k}_lock")),
+        sd={k: session.to_mm(getattr(settings, f"{k}_sd")) for k in KEYS},
+    )
 
 
 def _make_value_update(key):
@@ -105,6 +108,7 @@ def _make_value_update(key):
             with Quiet():
                 setattr(self, f"{key}_lock", True)  # the user typed a value: it is an input now
         refresh(self, context)
+
     return update
 
 
@@ -122,41 +126,77 @@ def _settings_class():
     """Build the PropertyGroup class: three properties per key, defaults = the female ANSUR mean."""
     mean, sd = session.population_mean("female")
     ann = {
-        "sex": EnumProperty(name="Sex", items=[(s, s.capitalize(), f"{s.capitalize()} body and statistics")
-                                               for s in SEXES], default="female", update=_on_sex),
-        "refine": BoolProperty(name="Refine", default=True,
-                               description="Pull the body onto the measurements after the shape model "
-                                           "(slower, more exact)"),
-        "rig": EnumProperty(name="Rig", items=RIG_ITEMS, default="default",
-                            description="Skeleton with skin weights that Generate adds (for posing and export)"),
-        "plausibility": StringProperty(name="Plausibility", default="no inputs: population average",
-                                       options={"SKIP_SAVE"}),
+        "sex": EnumProperty(
+            name="Sex",
+            items=[(s, s.capitalize(), f"{s.capitalize()} body and statistics") for s in SEXES],
+            default="female",
+            update=_on_sex,
+        ),
+        "refine": BoolProperty(
+            name="Refine",
+            default=True,
+            description="Pull the body onto the measurements after the shape model " "(slower, more exact)",
+        ),
+        "rig": EnumProperty(
+            name="Rig",
+            items=RIG_ITEMS,
+            default="default",
+            description="Skeleton with skin weights that Generate adds (for posing and export)",
+        ),
+        "plausibility": StringProperty(
+            name="Plausibility", default="no inputs: population average", options={"SKIP_SAVE"}
+        ),
         "plausibility_label": StringProperty(default="typical", options={"HIDDEN", "SKIP_SAVE"}),
-        "status": StringProperty(name="Status", description="Last problem with the inputs",
-                                 options={"SKIP_SAVE"}),
+        "status": StringProperty(name="Status", description="Last problem with the inputs", options={"SKIP_SAVE"}),
         # training inputs (the Training sub-panel)
-        "train_dir": StringProperty(name="Meshes", subtype="DIR_PATH",
-                                    description="Folder of OBJ meshes in the template topology (13,380 vertices)"),
-        "train_csv": StringProperty(name="Measurements CSV", subtype="FILE_PATH",
-                                    description="Optional ANSUR-style survey CSV for the measurement model"),
+        "train_dir": StringProperty(
+            name="Meshes",
+            subtype="DIR_PATH",
+            description="Folder of OBJ meshes in the template topology (13,380 vertices)",
+        ),
+        "train_csv": StringProperty(
+            name="Measurements CSV",
+            subtype="FILE_PATH",
+            description="Optional ANSUR-style survey CSV for the measurement model",
+        ),
         "train_sex": EnumProperty(name="Sex", items=[(s, s.capitalize(), "") for s in SEXES], default="female"),
-        "train_name": StringProperty(name="Model Name", default="custom",
-                                     description="File name of the trained model in the extension's user folder"),
+        "train_name": StringProperty(
+            name="Model Name",
+            default="custom",
+            description="File name of the trained model in the extension's user folder",
+        ),
     }
     for k in KEYS:
         lo, hi = RANGES[k]
         ann[k] = FloatProperty(
-            name=label_of(k), subtype="DISTANCE", unit="LENGTH", precision=4,
-            default=session.from_mm(mean[k]), min=session.from_mm(lo), max=session.from_mm(hi),
+            name=label_of(k),
+            subtype="DISTANCE",
+            unit="LENGTH",
+            precision=4,
+            default=session.from_mm(mean[k]),
+            min=session.from_mm(lo),
+            max=session.from_mm(hi),
             description=f"{label_of(k)} (locked: your value; unlocked: predicted from the locked ones)",
-            update=_make_value_update(k))
-        ann[f"{k}_lock"] = BoolProperty(name=f"Lock {label_of(k)}", default=False, update=_on_lock,
-                                        description="Locked: use this value as an input; "
-                                                    "unlocked: predict it from the locked ones")
-        ann[f"{k}_sd"] = FloatProperty(name=f"{label_of(k)} SD", subtype="DISTANCE", unit="LENGTH",
-                                       default=session.from_mm(sd[k]), options={"HIDDEN", "SKIP_SAVE"})
-    return type("BODYSIZE_PG_settings", (bpy.types.PropertyGroup,), {"__annotations__": ann,
-                                                                     "__doc__": "Body Size panel settings"})
+            update=_make_value_update(k),
+        )
+        ann[f"{k}_lock"] = BoolProperty(
+            name=f"Lock {label_of(k)}",
+            default=False,
+            update=_on_lock,
+            description="Locked: use this value as an input; " "unlocked: predict it from the locked ones",
+        )
+        ann[f"{k}_sd"] = FloatProperty(
+            name=f"{label_of(k)} SD",
+            subtype="DISTANCE",
+            unit="LENGTH",
+            default=session.from_mm(sd[k]),
+            options={"HIDDEN", "SKIP_SAVE"},
+        )
+    return type(
+        "BODYSIZE_PG_settings",
+        (bpy.types.PropertyGroup,),
+        {"__annotations__": ann, "__doc__": "Body Size panel settings"},
+    )
 
 
 class BODYSIZE_PG_training(bpy.types.PropertyGroup):

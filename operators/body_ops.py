@@ -30,17 +30,22 @@ class BODYSIZE_OT_generate(bpy.types.Operator):
     bl_label = "Generate Body"
     bl_options = {"REGISTER", "UNDO"}
 
-    refine: BoolProperty(name="Refine", default=True,
-                         description="Pull the body onto the measurements after the shape model (slower, more exact)")
+    refine: BoolProperty(
+        name="Refine",
+        default=True,
+        description="Pull the body onto the measurements after the shape model (slower, more exact)",
+    )
     name: StringProperty(name="Name", default="Body")
-    rig: EnumProperty(name="Rig", items=RIG_ITEMS, default="default",
-                      description="Skeleton with skin weights for posing and export")
+    rig: EnumProperty(
+        name="Rig", items=RIG_ITEMS, default="default", description="Skeleton with skin weights for posing and export"
+    )
 
     def execute(self, context):
         s = _settings(context)
         try:
-            obj, body = generate_body(context, s.sex, properties.locked_values(s), refine=self.refine,
-                                      rig=self.rig, name=self.name or "Body")
+            obj, body = generate_body(
+                context, s.sex, properties.locked_values(s), refine=self.refine, rig=self.rig, name=self.name or "Body"
+            )
         except BodysizeError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
@@ -57,8 +62,9 @@ class BODYSIZE_OT_measure_selected(bpy.types.Operator):
     bl_label = "Measure Selected"
     bl_options = {"REGISTER", "UNDO"}
 
-    lock: BoolProperty(name="Lock All", default=True,
-                       description="Lock all 26 measured values (otherwise keep the current locks)")
+    lock: BoolProperty(
+        name="Lock All", default=True, description="Lock all 26 measured values (otherwise keep the current locks)"
+    )
 
     def execute(self, context):
         from ..bodysize_addon.measure import measure
@@ -164,5 +170,10 @@ class BODYSIZE_OT_lock_all(bpy.types.Operator):
         return {"FINISHED"}
 
 
-classes = (BODYSIZE_OT_generate, BODYSIZE_OT_measure_selected, BODYSIZE_OT_tape_lines,
-           BODYSIZE_OT_reset, BODYSIZE_OT_lock_all)
+classes = (
+    BODYSIZE_OT_generate,
+    BODYSIZE_OT_measure_selected,
+    BODYSIZE_OT_tape_lines,
+    BODYSIZE_OT_reset,
+    BODYSIZE_OT_lock_all,
+)

@@ -25,8 +25,10 @@ class BODYSIZE_OT_export_body(bpy.types.Operator, ExportHelper):
     filename_ext = ".glb"
     file_format: EnumProperty(
         name="Format",
-        items=[("GLB", "glTF Binary (.glb)", "Mesh, skin and joints in one file"),
-               ("FBX", "FBX (.fbx)", "Mesh and armature; vertex groups travel as skin weights")],
+        items=[
+            ("GLB", "glTF Binary (.glb)", "Mesh, skin and joints in one file"),
+            ("FBX", "FBX (.fbx)", "Mesh and armature; vertex groups travel as skin weights"),
+        ],
         default="GLB",
     )
 
@@ -38,7 +40,9 @@ class BODYSIZE_OT_export_body(bpy.types.Operator, ExportHelper):
         # keep the file name's extension in step with the chosen format
         ext = ".glb" if self.file_format == "GLB" else ".fbx"
         if not self.filepath.lower().endswith(ext):
-            stem = self.filepath.rsplit(".", 1)[0] if self.filepath.lower().endswith((".glb", ".fbx")) else self.filepath
+            stem = (
+                self.filepath.rsplit(".", 1)[0] if self.filepath.lower().endswith((".glb", ".fbx")) else self.filepath
+            )
             self.filepath = stem + ext
             return True
         return False

@@ -34,8 +34,9 @@ read_csv = settings_io.read_csv
 class _ExportBase(ExportHelper):
     bl_options = {"REGISTER"}  # writes a file, changes nothing in the scene to undo
 
-    include_predicted: BoolProperty(name="Include Predicted", default=False,
-                                    description="Also write the unlocked (predicted) values")
+    include_predicted: BoolProperty(
+        name="Include Predicted", default=False, description="Also write the unlocked (predicted) values"
+    )
 
     def execute(self, context):
         try:

@@ -36,9 +36,13 @@ class BODYSIZE_OT_preset_add(AddPresetBase, bpy.types.Operator):
         value locks it (the panel's rule), so the file needs no lock lines.
         """
         s = context.scene.bodysize
-        lines = ["import bpy", "s = bpy.context.scene.bodysize",
-                 f"for k in {list(KEYS)!r}:", "    setattr(s, k + '_lock', False)",
-                 f"s.sex = {s.sex!r}"]
+        lines = [
+            "import bpy",
+            "s = bpy.context.scene.bodysize",
+            f"for k in {list(KEYS)!r}:",
+            "    setattr(s, k + '_lock', False)",
+            f"s.sex = {s.sex!r}",
+        ]
         for k, mm in properties.locked_values(s).items():
             lines.append(f"s.{k} = {mm / 1000.0!r}  # {mm:.1f} mm")
         with open(filepath, "w", encoding="utf-8") as fh:

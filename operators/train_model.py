@@ -65,8 +65,12 @@ class BODYSIZE_OT_train_model(bpy.types.Operator):
         if not self.directory:
             raise BodysizeError("choose a folder of OBJ meshes to train from")
         out = session.models_dir() / f"{_safe_name(self.name)}.{self.sex}.npz"
-        job = TrainJob(self.sex, bpy.path.abspath(self.directory),
-                       bpy.path.abspath(self.measurements_csv) if self.measurements_csv else None, out)
+        job = TrainJob(
+            self.sex,
+            bpy.path.abspath(self.directory),
+            bpy.path.abspath(self.measurements_csv) if self.measurements_csv else None,
+            out,
+        )
         job.files()  # fail now, not in the thread, for a missing folder or too few meshes
         return job
 

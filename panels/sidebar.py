@@ -17,8 +17,9 @@ def _length_text(context, metres: float) -> str:
     """A length in the scene's unit system (as the property fields show it)."""
     us = context.scene.unit_settings
     try:
-        return bpy.utils.units.to_string(us.system if us.system != "NONE" else "METRIC", "LENGTH",
-                                         metres * us.scale_length, precision=3)
+        return bpy.utils.units.to_string(
+            us.system if us.system != "NONE" else "METRIC", "LENGTH", metres * us.scale_length, precision=3
+        )
     except (ValueError, TypeError):
         return f"{metres * 1000:.0f} mm"
 
@@ -106,11 +107,19 @@ def _group_panel(group: str, keys: list[str]):
                 row.label(text="\u00b1 " + _length_text(context, getattr(s, f"{k}_sd")))
 
     name = f"BODYSIZE_PT_{group.lower()}"
-    return type(name, (_Sidebar, bpy.types.Panel), {
-        "bl_idname": name, "bl_label": group, "bl_parent_id": "BODYSIZE_PT_main",
-        "bl_options": set(), "draw": draw, "draw_header_preset": draw_header,
-        "__doc__": f"Body Size: the {group.lower()} measurements",
-    })
+    return type(
+        name,
+        (_Sidebar, bpy.types.Panel),
+        {
+            "bl_idname": name,
+            "bl_label": group,
+            "bl_parent_id": "BODYSIZE_PT_main",
+            "bl_options": set(),
+            "draw": draw,
+            "draw_header_preset": draw_header,
+            "__doc__": f"Body Size: the {group.lower()} measurements",
+        },
+    )
 
 
 GROUP_PANELS = tuple(_group_panel(g, keys) for g, keys in GROUPS.items())
@@ -177,8 +186,14 @@ def _menu_object(self, context):
     self.layout.menu("BODYSIZE_MT_object")
 
 
-classes = (BODYSIZE_MT_presets, BODYSIZE_MT_io, BODYSIZE_MT_object, BODYSIZE_PT_main, *GROUP_PANELS,
-           BODYSIZE_PT_training)
+classes = (
+    BODYSIZE_MT_presets,
+    BODYSIZE_MT_io,
+    BODYSIZE_MT_object,
+    BODYSIZE_PT_main,
+    *GROUP_PANELS,
+    BODYSIZE_PT_training,
+)
 MENU_HOOKS = (
     (bpy.types.TOPBAR_MT_file_import, _menu_import),
     (bpy.types.TOPBAR_MT_file_export, _menu_export),

@@ -60,21 +60,24 @@ def load_extension():
 
 def script_args(argv: list[str]) -> list[str]:
     """The arguments after ``--`` (Blender's own arguments come before it)."""
-    return argv[argv.index("--") + 1:] if "--" in argv else []
+    return argv[argv.index("--") + 1 :] if "--" in argv else []
 
 
 def parse_args(args: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="batch_generate.py",
-        description="One bodysize body per CSV row, exported with Blender's exporters. "
-                    "Arguments go after '--'.",
+        description="One bodysize body per CSV row, exported with Blender's exporters. " "Arguments go after '--'.",
     )
     parser.add_argument("--csv", required=True, type=Path, help="CSV with columns id, sex and measurement keys (mm)")
     parser.add_argument("--out-dir", required=True, type=Path, help="output directory (created if missing)")
     parser.add_argument("--format", default="glb", choices=sorted(FORMATS), help="export format (default glb)")
     parser.add_argument("--no-refine", action="store_true", help="skip the refinement step (faster, less exact)")
-    parser.add_argument("--rig", default="default", choices=("default", "game_engine", "none"),
-                        help="skeleton and skin weights (default: MakeHuman's default rig; none: mesh only)")
+    parser.add_argument(
+        "--rig",
+        default="default",
+        choices=("default", "game_engine", "none"),
+        help="skeleton and skin weights (default: MakeHuman's default rig; none: mesh only)",
+    )
     return parser.parse_args(args)
 
 
@@ -99,8 +102,14 @@ def clear_scene() -> None:
     """Remove every object (and the mesh/curve data they leave unused)."""
     for obj in list(bpy.data.objects):
         bpy.data.objects.remove(obj)
-    for coll in (bpy.data.meshes, bpy.data.armatures, bpy.data.curves, bpy.data.cameras, bpy.data.lights,
-                 bpy.data.materials):
+    for coll in (
+        bpy.data.meshes,
+        bpy.data.armatures,
+        bpy.data.curves,
+        bpy.data.cameras,
+        bpy.data.lights,
+        bpy.data.materials,
+    ):
         for block in list(coll):
             if block.users == 0:
                 coll.remove(block)
@@ -110,8 +119,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         import scipy  # noqa: F401  (Blender has numpy but not scipy: the extension bundles it as a wheel)
     except ImportError:
-        raise UsageError("scipy is not importable: install the bodysize extension in this Blender first "
-                         "(its bundled scipy wheel is set up on start-up), see docs/batch.md") from None
+        raise UsageError(
+            "scipy is not importable: install the bodysize extension in this Blender first "
+            "(its bundled scipy wheel is set up on start-up), see docs/batch.md"
+        ) from None
     ext = load_extension()
     from importlib import import_module
 
@@ -135,9 +146,11 @@ def run(args: argparse.Namespace) -> int:
     used_names: set[str] = set()
     n, ok, failed = len(rows), 0, []
     t_start = time.perf_counter()
-    print(f"bodysize batch: {n} row(s) from {args.csv} -> {args.out_dir} ({args.format}, "
-          f"{'no refinement' if args.no_refine else 'refined'}, rig {args.rig}; extension at {Path(ext.__file__).parent})",
-          flush=True)
+    print(
+        f"bodysize batch: {n} row(s) from {args.csv} -> {args.out_dir} ({args.format}, "
+        f"{'no refinement' if args.no_refine else 'refined'}, rig {args.rig}; extension at {Path(ext.__file__).parent})",
+        flush=True,
+    )
     for i, row in enumerate(rows, start=1):
         ident = row.get("id") or f"row{i}"
         label = f"[{i}/{n}] row {i} (line {row.line}) id={ident} sex={row.get('sex') or '?'}"
@@ -158,8 +171,9 @@ def run(args: argparse.Namespace) -> int:
             if isinstance(gen, Exception):
                 raise gen
             body = gen.generate(given, refine=not args.no_refine)
-            obj = services_generate.add_body(bpy.context.scene.collection, body, name=name, sex=sex, rig=args.rig,
-                                             select=False)
+            obj = services_generate.add_body(
+                bpy.context.scene.collection, body, name=name, sex=sex, rig=args.rig, select=False
+            )
             out = args.out_dir / f"{name}{ext_suffix}"
             export.export(out, args.format)
             used_names.add(name)

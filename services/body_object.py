@@ -98,8 +98,9 @@ def store_measurements(obj: bpy.types.Object, body, sex: str | None = None) -> N
     obj[PROP] = measurement_dict(body, sex)
 
 
-def create_body_object(context_or_collection, body, name: str = "Body", *, sex: str | None = None,
-                       select: bool = True) -> bpy.types.Object:
+def create_body_object(
+    context_or_collection, body, name: str = "Body", *, sex: str | None = None, select: bool = True
+) -> bpy.types.Object:
     """Link a new body object for ``body`` (a GeneratedBody) and return it.
 
     context_or_collection: a ``bpy.types.Context`` (links into its active

@@ -61,11 +61,13 @@ def export(path, fmt: str, objects=None) -> None:
 
 def _export(path: str, fmt: str, selected: bool) -> set:
     if fmt == "glb":
-        return bpy.ops.export_scene.gltf(filepath=path, export_format="GLB", use_selection=selected,
-                                         export_extras=True, export_materials="NONE")
+        return bpy.ops.export_scene.gltf(
+            filepath=path, export_format="GLB", use_selection=selected, export_extras=True, export_materials="NONE"
+        )
     if fmt == "fbx":
-        return bpy.ops.export_scene.fbx(filepath=path, use_selection=selected, object_types={"MESH", "ARMATURE"},
-                                        add_leaf_bones=False)
+        return bpy.ops.export_scene.fbx(
+            filepath=path, use_selection=selected, object_types={"MESH", "ARMATURE"}, add_leaf_bones=False
+        )
     if fmt == "obj":
         return bpy.ops.wm.obj_export(filepath=path, export_selected_objects=selected, export_materials=False)
     return bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)

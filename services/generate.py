@@ -15,8 +15,16 @@ import bpy
 from . import body_object, rig_object, session
 
 
-def add_body(target, body, *, name: str = "Body", sex: str | None = None, rig: str = "default",
-             select: bool = True, location=None) -> bpy.types.Object:
+def add_body(
+    target,
+    body,
+    *,
+    name: str = "Body",
+    sex: str | None = None,
+    rig: str = "default",
+    select: bool = True,
+    location=None,
+) -> bpy.types.Object:
     """Link a body object for ``body`` (a GeneratedBody) into ``target`` and rig it; returns the mesh object.
 
     target: a ``bpy.types.Context`` (its active collection; the object is
@@ -41,8 +49,7 @@ def add_body(target, body, *, name: str = "Body", sex: str | None = None, rig: s
     return obj
 
 
-def generate_body(context, sex: str, given: dict, *, refine: bool = True, rig: str = "default",
-                  name: str = "Body"):
+def generate_body(context, sex: str, given: dict, *, refine: bool = True, rig: str = "default", name: str = "Body"):
     """(object, GeneratedBody): the panel's Generate for ``given`` ({key: mm}) at the 3D cursor.
 
     Raises :class:`bodysize_addon.errors.BodysizeError` for bad input (nothing is created).

@@ -144,5 +144,19 @@ def population_mean(sex: str) -> dict:
     return {k: pred.values[k] for k in KEYS}, {k: pred.sd[k] for k in KEYS}
 
 
-__all__ = ["ADDON_ID", "DEFAULT", "SEXES", "to_mm", "from_mm", "preferences", "user_dir", "models_dir",
-           "trained_models", "model_choice", "measurement_model", "generator", "forget_models", "population_mean"]
+__all__ = [
+    "ADDON_ID",
+    "DEFAULT",
+    "SEXES",
+    "to_mm",
+    "from_mm",
+    "preferences",
+    "user_dir",
+    "models_dir",
+    "trained_models",
+    "model_choice",
+    "measurement_model",
+    "generator",
+    "forget_models",
+    "population_mean",
+]

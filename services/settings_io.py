@@ -86,8 +86,15 @@ def json_payload(mset: MeasurementSet, include_predicted: bool = False) -> dict:
     """The JSON object :func:`write_json` writes (values rounded to 0.001 mm)."""
     if not include_predicted:
         return {k: round(v, 3) for k, v in mset.inputs().items()}
-    return {k: {"value": round(mset.values[k], 3), "sd": round(mset.sd.get(k, 0.0), 3),
-                "source": "input" if k in mset.locked else "predicted"} for k in KEYS if k in mset.values}
+    return {
+        k: {
+            "value": round(mset.values[k], 3),
+            "sd": round(mset.sd.get(k, 0.0), 3),
+            "source": "input" if k in mset.locked else "predicted",
+        }
+        for k in KEYS
+        if k in mset.values
+    }
 
 
 def write_json(path, mset: MeasurementSet, include_predicted: bool = False) -> None:
@@ -137,8 +144,8 @@ def read_table(path) -> tuple[list[str], list[Row]]:
             for cells in reader:
                 if not cells:
                     continue
-                row = Row(reader.line_num, dict(zip(columns, cells)), cells[len(columns):])
-                for c in columns[len(cells):]:
+                row = Row(reader.line_num, dict(zip(columns, cells)), cells[len(columns) :])
+                for c in columns[len(cells) :]:
                     row.cells.setdefault(c, "")
                 rows.append(row)
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
@@ -152,8 +159,10 @@ def check_columns(path, columns: list[str], require_sex: bool = True) -> None:
         raise BodysizeError(f"{path}: empty CSV (no header line)")
     unknown = [c for c in columns if c not in META_COLUMNS and c not in KEYS]
     if unknown:
-        raise BodysizeError(f"{path}: unknown column(s) {', '.join(map(repr, unknown))}; "
-                            f"expected id, sex and measurement keys ({', '.join(KEYS)})")
+        raise BodysizeError(
+            f"{path}: unknown column(s) {', '.join(map(repr, unknown))}; "
+            f"expected id, sex and measurement keys ({', '.join(KEYS)})"
+        )
     if require_sex and "sex" not in columns:
         raise BodysizeError(f"{path}: no 'sex' column")
     if len(set(columns)) != len(columns):

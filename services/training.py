@@ -86,8 +86,7 @@ class TrainJob:
 
     def _train(self) -> Path:
         train_from_meshes = _train_from_meshes()
-        model = train_from_meshes(self.sex, self.files(), self.csv, progress=self._progress,
-                                  cancel=self.cancel.is_set)
+        model = train_from_meshes(self.sex, self.files(), self.csv, progress=self._progress, cancel=self.cancel.is_set)
         self._progress(0.97, "saving")
         if self.cancel.is_set():
             raise Cancelled("cancelled")
@@ -157,6 +156,11 @@ def _fallback_train_from_meshes(sex, mesh_paths, measurements_csv=None, *, progr
         # too few meshes for a 26 x 26 covariance: embed the ANSUR II statistics instead
         mm = load_measurement_model(sex, "ansur")
     model.measurement_arrays = mm.to_arrays(prefix="mm_")
-    model.meta = {"meshes": folder, "n_train": n, "measurement_model": mm.label,
-                  "train_seconds": round(time.perf_counter() - t0, 1), "trained_in": "blender"}
+    model.meta = {
+        "meshes": folder,
+        "n_train": n,
+        "measurement_model": mm.label,
+        "train_seconds": round(time.perf_counter() - t0, 1),
+        "trained_in": "blender",
+    }
     return model

@@ -125,16 +125,19 @@ def test_a_failed_write_leaves_the_old_file(sio, keys, tmp_path, monkeypatch):
 # --------------------------------------------------------------------------- bad files: one line naming the problem
 
 
-@pytest.mark.parametrize("text, message", [
-    ("", "empty CSV (no header line)"),
-    ("sex,stature\n", "expected a header row and one row of values"),
-    ("sex,height_cm\nfemale,170\n", "unknown column(s) 'height_cm'"),
-    ("sex,stature,stature\nfemale,1700,1710\n", "duplicate column names"),
-    ("sex,stature,waist_girth\nalien,tall,800\n", "unknown sex 'alien'"),
-    ("sex,stature,waist_girth\nalien,tall,800\n", "stature: 'tall' is not a number"),  # every problem of the row
-    ("stature\n9000\n", "stature: 9000 mm is outside the physical range"),
-    ("stature\n1700,1\n", "1 cell(s) more than header columns"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("", "empty CSV (no header line)"),
+        ("sex,stature\n", "expected a header row and one row of values"),
+        ("sex,height_cm\nfemale,170\n", "unknown column(s) 'height_cm'"),
+        ("sex,stature,stature\nfemale,1700,1710\n", "duplicate column names"),
+        ("sex,stature,waist_girth\nalien,tall,800\n", "unknown sex 'alien'"),
+        ("sex,stature,waist_girth\nalien,tall,800\n", "stature: 'tall' is not a number"),  # every problem of the row
+        ("stature\n9000\n", "stature: 9000 mm is outside the physical range"),
+        ("stature\n1700,1\n", "1 cell(s) more than header columns"),
+    ],
+)
 def test_bad_csv(sio, BodysizeError, tmp_path, text, message):
     path = tmp_path / "bad.csv"
     path.write_text(text)
@@ -154,8 +157,12 @@ def test_unreadable_files(sio, BodysizeError, tmp_path):
     with pytest.raises(BodysizeError, match="no such file"):
         sio.read_json(tmp_path / "missing.json")
     bad = tmp_path / "bad.json"
-    for text, message in [("{not json", "not valid JSON"), ('{"stature": "tall"}', "stature: 'tall' is not a number"),
-                          ('{"sex": "alien"}', "unknown sex 'alien'"), ("[1700]", "expected a JSON object")]:
+    for text, message in [
+        ("{not json", "not valid JSON"),
+        ('{"stature": "tall"}', "stature: 'tall' is not a number"),
+        ('{"sex": "alien"}', "unknown sex 'alien'"),
+        ("[1700]", "expected a JSON object"),
+    ]:
         bad.write_text(text)
         with pytest.raises(BodysizeError) as info:
             sio.read_json(bad)
