@@ -71,7 +71,7 @@ class BODYSIZE_AP_preferences(bpy.types.AddonPreferences):
             (
                 "POPULATION",
                 "Population",
-                "Predict from the statistics embedded in the shape model " "(its training population or survey CSV)",
+                "Predict from the statistics embedded in the shape model (its training population or survey CSV)",
             ),
         ],
         default="ANSUR",

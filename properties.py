@@ -135,7 +135,7 @@ def _settings_class():
         "refine": BoolProperty(
             name="Refine",
             default=True,
-            description="Pull the body onto the measurements after the shape model " "(slower, more exact)",
+            description="Pull the body onto the measurements after the shape model (slower, more exact)",
         ),
         "rig": EnumProperty(
             name="Rig",
@@ -183,7 +183,7 @@ def _settings_class():
             name=f"Lock {label_of(k)}",
             default=False,
             update=_on_lock,
-            description="Locked: use this value as an input; " "unlocked: predict it from the locked ones",
+            description="Locked: use this value as an input; unlocked: predict it from the locked ones",
         )
         ann[f"{k}_sd"] = FloatProperty(
             name=f"{label_of(k)} SD",

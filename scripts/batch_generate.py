@@ -66,7 +66,7 @@ def script_args(argv: list[str]) -> list[str]:
 def parse_args(args: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="batch_generate.py",
-        description="One bodysize body per CSV row, exported with Blender's exporters. " "Arguments go after '--'.",
+        description="One bodysize body per CSV row, exported with Blender's exporters. Arguments go after '--'.",
     )
     parser.add_argument("--csv", required=True, type=Path, help="CSV with columns id, sex and measurement keys (mm)")
     parser.add_argument("--out-dir", required=True, type=Path, help="output directory (created if missing)")
