@@ -26,8 +26,6 @@ from ..bodysize_addon.keys import SEXES
 from ..services import session
 from ..services.training import TrainJob
 
-__all__ = ["TrainJob", "classes"]
-
 
 def _safe_name(name: str) -> str:
     keep = "".join(c if c.isalnum() or c in "-_" else "_" for c in name.strip())
