@@ -146,7 +146,7 @@ def test_manifest_wheels_and_platforms_agree():
         "scripts/batch_generate.py",
         "__init__.py",
         "bodysize_addon/generate.py",
-        "operators/body_object.py",
+        "services/body_object.py",
     ):
         assert not matcher.test_path(shipped), shipped
     for dropped in (
@@ -220,8 +220,8 @@ def test_zip_contents(built_zip):
         "assets/rig_default.npz",
         "assets/rig_game_engine.npz",
         "bodysize_addon/rig.py",
-        "operators/rig.py",
-        "operators/body_object.py",
+        "services/rig_object.py",
+        "services/body_object.py",
         "scripts/batch_generate.py",
         *(w.lstrip("./") for w in wheels),
     ):

@@ -1,4 +1,4 @@
-"""Blender-side access to the core: cached models, preferences, unit conversion.
+"""The Blender session's access to the core: cached models, preferences, unit conversion.
 
 The expensive core objects (shape models, measurement models, Generators)
 are built once per (sex, model, measurement model) and kept in module-level
@@ -18,6 +18,7 @@ from pathlib import Path
 
 import bpy
 
+from ..bodysize_addon.assets import default_model_path
 from ..bodysize_addon.keys import KEYS, SEXES
 
 ADDON_ID = __package__.rpartition(".")[0]  # the extension's root package (bl_ext.<repo>.bodysize)
@@ -86,7 +87,6 @@ def model_choice(context, sex: str) -> tuple[str | None, str]:
 
 def _shape_model(sex: str, path: str | None):
     from ..bodysize_addon.shape_model import ShapeModel
-    from ..bodysize_addon.assets import default_model_path
 
     key = (sex, path)
     if key not in _shape_models:
@@ -136,5 +136,19 @@ def population_mean(sex: str) -> dict:
     return {k: pred.values[k] for k in KEYS}, {k: pred.sd[k] for k in KEYS}
 
 
-__all__ = ["ADDON_ID", "DEFAULT", "SEXES", "to_mm", "from_mm", "preferences", "user_dir", "models_dir",
-           "trained_models", "model_choice", "measurement_model", "generator", "forget_models", "population_mean"]
+__all__ = [
+    "ADDON_ID",
+    "DEFAULT",
+    "SEXES",
+    "to_mm",
+    "from_mm",
+    "preferences",
+    "user_dir",
+    "models_dir",
+    "trained_models",
+    "model_choice",
+    "measurement_model",
+    "generator",
+    "forget_models",
+    "population_mean",
+]
