@@ -22,6 +22,7 @@ COMMAND_MODULES = [
     ".regions",
     ".train",
     ".generate",
+    ".batch",
     ".evaluate",
     ".bench",
     ".joints",

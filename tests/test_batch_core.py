@@ -1,0 +1,255 @@
+"""``python -m bodysize_addon batch``: same files however it runs, resume, bad rows, the out-dir fence.
+
+The runs use small CSVs and mostly ``--no-refine`` to stay fast; worker
+processes are real (spawned), and the Dask run starts a LocalCluster.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bodysize_addon import batch
+from bodysize_addon.train import default_model_path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+if not all(default_model_path(s).is_file() for s in ("female", "male")):
+    pytest.skip("needs the default shape models (make model)", allow_module_level=True)
+
+GOOD_ROWS = """\
+ada,female,1650,900,760,990,
+ben,male,1800,1010,,,340
+cy,male,1720,,,,
+fay w,female,,,700,1050,
+"""
+BAD_ROWS = """\
+dee,female,1580,abc,700,,
+eve,female,3000,,,,
+../evil,male,1700,,,,
+a/b,male,1700,,,,
+ben,male,1750,,,,
+,female,1600,,,,
+ADA,female,1600,,,,
+zed,alien,1700,,,,
+"""
+HEADER = "id,sex,stature,chest_girth,waist_girth,hip_girth,upper_arm_length\n"
+_good = GOOD_ROWS.splitlines(True)
+CSV = HEADER + "".join(_good[:2]) + BAD_ROWS + "".join(_good[2:])  # rows 1-2 good, 3-10 bad, 11-12 good
+GOOD = {"ada": "ada", "ben": "ben", "cy": "cy", "fay w": "fay_w"}  # id -> file stem
+BAD = {  # id -> a piece of its error message
+    "dee": "'abc' is not a number", "eve": "outside the physical range", "../evil": "path separator",
+    "a/b": "path separator", "": "empty id", "ADA": "clashes with row 1", "zed": "unknown sex 'alien'",
+}
+
+
+def run_cli(*args, cwd, timeout=240, **kw):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run([sys.executable, "-m", "bodysize_addon", "batch", *map(str, args)], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=timeout, **kw)
+
+
+def manifest(out: Path, drop=("seconds",)) -> list[dict]:
+    with open(out / "manifest.csv", newline="") as fh:
+        return [{k: v for k, v in row.items() if k not in drop} for row in csv.DictReader(fh)]
+
+
+def files(out: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(out.iterdir()) if p.name != "manifest.csv"}
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("batch_core")
+    (tmp / "people.csv").write_text(CSV)
+    return tmp
+
+
+@pytest.fixture(scope="module")
+def runs(work):
+    """The same CSV three ways: 1 local worker (CLI), 2 local workers, a 2-worker Dask LocalCluster."""
+    out = {}
+    proc = run_cli("--csv", "people.csv", "--out-dir", "w1", "--workers", 1, "--no-refine", cwd=work)
+    out["w1"] = proc
+    batch.run_batch(work / "people.csv", work / "w2", workers=2, refine=False, progress=False)
+    batch.run_batch(work / "people.csv", work / "dask", workers=2, engine="dask", refine=False, progress=False)
+    return out
+
+
+def test_one_two_workers_and_dask_give_identical_files_and_manifests(work, runs):
+    proc = runs["w1"]
+    assert proc.returncode == 1, proc.stderr  # bad rows -> exit status 1, the good ones still written
+    ref = files(work / "w1")
+    assert sorted(ref) == sorted(f"{stem}.obj" for stem in GOOD.values())
+    assert all(len(b) > 1_000_000 for b in ref.values())
+    for other in ("w2", "dask"):
+        got = files(work / other)
+        assert sorted(got) == sorted(ref)
+        for name in ref:
+            assert got[name] == ref[name], f"{other}/{name} differs from the 1-worker file"
+        assert manifest(work / other) == manifest(work / "w1")
+
+
+def test_files_equal_a_plain_single_threaded_generate(work, runs):
+    """A worker's body is the body ``Generator.generate`` makes in any process with one BLAS thread.
+
+    (With several BLAS threads the last bits of some vertices change: that is why workers run
+    single-threaded.)"""
+    code = ("import sys; from bodysize_addon.batch import encode_mesh; from bodysize_addon.generate import Generator; "
+            "b = Generator('male').generate({'stature': 1800, 'chest_girth': 1010, 'upper_arm_length': 340}, "
+            "refine=False); sys.stdout.buffer.write(encode_mesh(b.vertices, 'obj'))")
+    env = dict(os.environ, PYTHONPATH=str(ROOT), **{v: "1" for v in batch.THREAD_ENV})
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr.decode()
+    assert proc.stdout == (work / "w1" / "ben.obj").read_bytes()
+
+
+def test_manifest_reports_every_row_and_the_failures(work, runs):
+    rows = manifest(work / "w1", drop=())
+    assert [int(r["row"]) for r in rows] == list(range(1, 13))
+    assert [int(r["line"]) for r in rows] == list(range(2, 14))
+    by_id = {}
+    for r in rows:
+        by_id.setdefault(r["id"], []).append(r)
+    for ident, stem in GOOD.items():
+        r = by_id[ident][0]
+        assert r["status"] == "ok" and r["file"] == f"{stem}.obj" and r["error"] == ""
+        assert len(r["sha256"]) == 64 and float(r["seconds"]) > 0
+    # unrefined bodies miss given values by millimetres to centimetres; cy gave only stature
+    assert 0 < float(by_id["ada"][0]["max_given_miss_mm"]) < 80
+    for ident, message in BAD.items():
+        r = by_id[ident][-1]
+        assert r["status"] == "error" and r["file"] == "" and message in r["error"], r
+    dup = by_id["ben"][1]
+    assert dup["status"] == "error" and "duplicate id 'ben' (first in row 2)" in dup["error"]
+    assert by_id["zed"][0]["sex"] == "alien"
+    stderr = runs["w1"].stderr
+    assert "summary: 4 ok, 8 failed, 12 row(s)" in stderr
+    assert "failed rows (8):" in stderr and "row 5 (line 6) id=../evil: id '../evil' contains a path separator" in stderr
+
+
+def test_nothing_written_outside_out_dir(work, runs):
+    assert sorted(p.name for p in work.iterdir()) == ["dask", "people.csv", "w1", "w2"]
+    assert not (work / "evil.obj").exists() and not (work / "a").exists()
+
+
+def test_symlink_in_out_dir_is_replaced_not_followed(tmp_path):
+    (tmp_path / "in.csv").write_text(HEADER + "cy,male,1720,,,,\n")
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "cy.obj").symlink_to(victim)
+    res = batch.run_batch(tmp_path / "in.csv", out, workers=1, refine=False, progress=False)
+    assert res.ok == 1 and not res.failed
+    assert victim.read_text() == "keep me"
+    assert not (out / "cy.obj").is_symlink() and (out / "cy.obj").stat().st_size > 1_000_000
+
+
+def test_npz_chunks_identical_for_any_worker_count(work, runs):
+    batch.run_batch(work / "people.csv", work / "npz1", fmt="npz", workers=1, refine=False, chunk_size=5,
+                    progress=False)
+    batch.run_batch(work / "people.csv", work / "npz2", fmt="npz", workers=2, refine=False, chunk_size=5,
+                    progress=False)
+    a, b = files(work / "npz1"), files(work / "npz2")
+    # rows 1-5 -> bodies_00000 (ada, ben; rows 3-5 are bad), 6-10 all bad: no file, 11-12 -> bodies_00002
+    assert sorted(a) == ["bodies_00000.npz", "bodies_00002.npz"]
+    assert sorted(a) == sorted(b) and all(a[k] == b[k] for k in a)
+    assert manifest(work / "npz1") == manifest(work / "npz2")
+    with np.load(work / "npz1" / "bodies_00002.npz", allow_pickle=False) as z:
+        assert z["vertices"].dtype == np.float32 and z["vertices"].shape == (2, 13380, 3)
+        assert list(z["ids"]) == ["cy", "fay w"] and list(z["rows"]) == [11, 12]
+        assert z["measured"].shape == (2, 26) and list(z["keys"])[0] == "stature"
+        assert z["given"][1].sum() == 2  # fay w gave waist and hip
+        obj = np.loadtxt([ln[2:] for ln in (work / "w1" / "cy.obj").read_text().splitlines()
+                          if ln.startswith("v ")])
+        assert np.abs(z["vertices"][0] - obj).max() < 1e-6  # OBJ keeps 6 decimals (micrometres)
+    for sub in ("npz1", "npz2"):
+        batch_dirs = [p for p in (work / sub).iterdir()]
+        assert all(p.name.startswith("bodies_") or p.name == "manifest.csv" for p in batch_dirs)
+
+
+def test_refined_rows_do_not_depend_on_order_or_workers(tmp_path):
+    """Refinement caches Green's functions per process; a row must not depend on the rows before it."""
+    rows = ["ada,female,1650,900,760,990,\n", "ben,male,1800,1010,,,340\n"]
+    (tmp_path / "ab.csv").write_text(HEADER + "".join(rows))
+    (tmp_path / "ba.csv").write_text(HEADER + "".join(reversed(rows)))
+    batch.run_batch(tmp_path / "ab.csv", tmp_path / "ab", workers=1, progress=False)  # one process: ada then ben
+    batch.run_batch(tmp_path / "ba.csv", tmp_path / "ba", workers=1, progress=False)  # ben then ada
+    batch.run_batch(tmp_path / "ab.csv", tmp_path / "dask", workers=2, engine="dask", progress=False)
+    ab = files(tmp_path / "ab")
+    assert files(tmp_path / "ba") == ab and files(tmp_path / "dask") == ab
+    miss = {r["id"]: float(r["max_given_miss_mm"]) for r in manifest(tmp_path / "ab")}
+    assert miss["ada"] < 2.0 and miss["ben"] < 2.0  # refined: given values hit within a few mm
+
+
+def test_seed_draws_missing_values_reproducibly(work, runs, tmp_path):
+    (tmp_path / "s.csv").write_text(HEADER + "cy,male,1720,,,,\nada,female,1650,900,760,990,\n")
+    (tmp_path / "r.csv").write_text(HEADER + "ada,female,1650,900,760,990,\ncy,male,1720,,,,\n")
+    for name, csv_name, seed in (("s7", "s.csv", 7), ("r7", "r.csv", 7), ("s8", "s.csv", 8)):
+        batch.run_batch(tmp_path / csv_name, tmp_path / name, workers=2, refine=False, seed=seed, progress=False)
+    s7, r7, s8 = (files(tmp_path / n) for n in ("s7", "r7", "s8"))
+    mean = files(work / "w1")  # the same rows without --seed: the conditional mean
+    assert s7 == r7  # keyed by (seed, id), not by row position
+    assert s7["cy.obj"] != s8["cy.obj"] and s7["cy.obj"] != mean["cy.obj"]
+    # the drawn body differs by centimetres, not metres; its given stature still holds (unrefined: roughly)
+    v7, vm = (np.loadtxt([ln[2:] for ln in d["cy.obj"].decode().splitlines() if ln.startswith("v ")])
+              for d in (s7, mean))
+    assert 0.002 < np.abs(v7 - vm).max() < 0.2
+    assert abs(np.ptp(v7[:, 2]) - np.ptp(vm[:, 2])) < 0.03
+
+
+def test_killed_run_resumes_to_the_same_files(work, runs, tmp_path):
+    rows = "".join(f"p{i:02d},{'female' if i % 2 else 'male'},{1600 + 10 * i},,,,\n" for i in range(10))
+    (tmp_path / "ten.csv").write_text(HEADER + rows)
+    ref = tmp_path / "ref"
+    batch.run_batch(tmp_path / "ten.csv", ref, workers=2, refine=False, progress=False)
+    # A real kill: SIGKILL the run (and its workers) once the first bodies are on disk.
+    out = tmp_path / "killed"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "bodysize_addon", "batch", "--csv", "ten.csv", "--out-dir", out,
+                             "--workers", "1", "--no-refine"], cwd=tmp_path, env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline and proc.poll() is None:
+        if (out / "manifest.csv").is_file() and sum(r["status"] == "ok" for r in manifest(out)) >= 2:
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    done = sorted(p.name for p in out.glob("p*.obj"))
+    assert 2 <= len(done) < 10, done  # killed half way
+    for name in done:  # whatever is there under its real name is complete
+        assert (out / name).read_bytes() == (ref / name).read_bytes()
+    # Simulate worse damage as well: a file altered after the run, a manifest line lost.
+    (out / done[0]).write_bytes(b"garbage")
+    res = batch.run_batch(tmp_path / "ten.csv", out, workers=2, refine=False, resume=True, progress=False)
+    assert res.ok == 10 and not res.failed
+    assert 0 < res.skipped < len(done)  # kept the intact recorded ones only, remade the altered one
+    assert files(out) == files(ref)
+    assert manifest(out) == manifest(ref)
+    assert not list(out.glob(".bodysize-tmp-*"))
+    # Resuming a finished run makes nothing; changing a row remakes only that row.
+    mtimes = {p.name: p.stat().st_mtime_ns for p in out.glob("p*.obj")}
+    res = batch.run_batch(tmp_path / "ten.csv", out, workers=1, refine=False, resume=True, progress=False)
+    assert res.skipped == 10
+    (tmp_path / "ten.csv").write_text(HEADER + rows.replace("p03,female,1630", "p03,female,1635"))
+    res = batch.run_batch(tmp_path / "ten.csv", out, workers=1, refine=False, resume=True, progress=False)
+    assert res.skipped == 9
+    changed = [p.name for p in out.glob("p*.obj") if p.stat().st_mtime_ns != mtimes[p.name]]
+    assert changed == ["p03.obj"]
+
+
+def test_unusable_csv_exits_2_and_writes_nothing(tmp_path):
+    (tmp_path / "bad.csv").write_text("id,sex,height_cm\nx,female,170\n")
+    proc = run_cli("--csv", "bad.csv", "--out-dir", "o", cwd=tmp_path, timeout=60)
+    assert proc.returncode == 2 and "unknown column(s) 'height_cm'" in proc.stderr
+    assert not (tmp_path / "o").exists()
