@@ -372,11 +372,40 @@ def limit_threads() -> None:
         os.environ[var] = "1"
 
 
-def _init_worker(sexes) -> None:
-    """ProcessPoolExecutor initializer: set up the generators this run needs, once."""
-    for sex in sexes:
-        _generator(sex)
-        models_fingerprint(sex)
+def _init_worker() -> None:
+    """ProcessPoolExecutor initializer: the per-process set-up every row needs (the decoder's
+    factorisations, the template).  The shape model of a sex is loaded on the worker's first row of
+    that sex (:func:`_generator`), so a worker never loads a model it does not use.  (One BLAS
+    thread comes from the environment the parent set before starting the pool: numpy is already
+    imported by the time an initializer runs.)"""
+    from .generate import shared_decoder
+
+    shared_decoder()
+
+
+def make_body(sex: str, ident: str, given: dict, refine: bool = True, seed: int | None = None):
+    """The body of one batch row in this process: a generate.GeneratedBody (vertices (13380, 3) metres).
+
+    Uses this process's cached generator of ``sex``; ``seed`` draws the missing
+    values (see :func:`sample_missing`, stream keyed by (seed, ident)).  The same
+    arguments give the same bytes in any process with one BLAS thread
+    (:func:`limit_threads` before numpy is imported), whatever was made before.
+    For callers that make bodies themselves (the Blender batch script).
+    """
+    gen = _generator(sex)
+    if refine:
+        from .refine import get_refiner
+
+        # Start every row from the same state: a cached Green's column was solved in a block
+        # with other right-hand sides and differs in the last bits from the one a fresh solve
+        # gives, so a row's body would depend on the rows before it in this process (measured:
+        # it does).  refine() asks get_refiner(energy) positionally: that is this cache entry.
+        get_refiner("smooth")._green.clear()
+    gen.rng = None if seed is None else row_rng(seed, ident)
+    try:
+        return gen.generate(given, refine=refine)
+    finally:
+        gen.rng = None
 
 
 def run_chunk(settings: dict, tasks: list) -> dict:
@@ -397,20 +426,10 @@ def run_chunk(settings: dict, tasks: list) -> dict:
     for number, ident, sex, given in tasks:
         t0 = time.perf_counter()
         try:
-            gen = _generator(sex)
+            _generator(sex)
             used.add(sex)
             t0 = time.perf_counter()  # the one-off set-up is not this row's time
-            if refine:
-                from .refine import get_refiner
-
-                # Start every row from the same state: a cached Green's column was solved in a
-                # block with other right-hand sides and differs in the last bits from the one a
-                # fresh solve gives, so a row's body would depend on the rows before it in this
-                # process (measured: it does).  refine() asks get_refiner(energy) positionally,
-                # which is the lru_cache entry used here.
-                get_refiner("smooth")._green.clear()
-            gen.rng = None if seed is None else row_rng(seed, ident)
-            body = gen.generate(given, refine=refine)
+            body = make_body(sex, ident, given, refine=refine, seed=seed)
             v = check_vertices(body.vertices, f"row {number}")
             misses = [abs(body.measured[k] - body.targets[k]) for k in given]
             res = {"row": number, "ok": True, "miss": max(misses) if misses else None,
@@ -432,21 +451,22 @@ def run_chunk(settings: dict, tasks: list) -> dict:
     import socket
 
     return {"rows": out, "pid": os.getpid(), "host": socket.gethostname(), "rss_mb": _peak_rss_mb(),
+            "cpu_s": time.process_time(),
             "models": {s: models_fingerprint(s) for s in used},
             "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS")}
 
 
 # --------------------------------------------------------------------------- engines
 class LocalEngine:
-    """``workers`` spawned processes (concurrent.futures), generators set up by the initializer."""
+    """``workers`` spawned processes (concurrent.futures); each keeps its generators for the whole run."""
 
-    def __init__(self, workers: int, sexes):
+    def __init__(self, workers: int):
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
         self.workers = workers
         self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                        initializer=_init_worker, initargs=(tuple(sexes),))
+                                        initializer=_init_worker)
 
     def submit(self, settings, tasks, key):
         return self.pool.submit(run_chunk, settings, tasks)
@@ -601,6 +621,7 @@ class BatchResult:
     seconds: float
     first_result_s: float | None  # time to the first finished chunk (start-up included)
     worker_rss_mb: dict = field(default_factory=dict)  # (host, pid) -> peak RSS
+    worker_cpu_s: dict = field(default_factory=dict)  # (host, pid) -> CPU seconds used by the worker so far
     manifest: Path | None = None
     finished: list = field(default_factory=list)  # (seconds since start, rows) per finished task
 
@@ -736,6 +757,7 @@ def run_batch(csv_path, out_dir, fmt: str = "obj", workers: int | None = None, e
     first_result = None
     finished: list = []
     rss: dict = {}
+    cpu: dict = {}
     saved_env = {v: os.environ.get(v) for v in THREAD_ENV}
     old_term = None
     run_engine = None
@@ -746,7 +768,7 @@ def run_batch(csv_path, out_dir, fmt: str = "obj", workers: int | None = None, e
         write_manifest(out_dir, entries)
         if tasks:
             limit_threads()  # inherited by the worker processes started below
-            run_engine = (LocalEngine(workers, sexes) if engine == "local" else DaskEngine(workers, scheduler))
+            run_engine = LocalEngine(workers) if engine == "local" else DaskEngine(workers, scheduler)
             if run_engine.workers != workers:  # an existing cluster: chunk for its thread count
                 tasks = plan(run_engine.workers)
             futures = {}
@@ -766,6 +788,7 @@ def run_batch(csv_path, out_dir, fmt: str = "obj", workers: int | None = None, e
                 finished.append((time.perf_counter() - t_start, len(unit)))
                 if result.get("pid") is not None:
                     rss[(result["host"], result["pid"])] = result.get("rss_mb")
+                    cpu[(result["host"], result["pid"])] = result.get("cpu_s")
                     for sex, fp in result.get("models", {}).items():
                         if fp != fingerprint["models"].get(sex):
                             for res in result["rows"]:
@@ -797,7 +820,7 @@ def run_batch(csv_path, out_dir, fmt: str = "obj", workers: int | None = None, e
     write_manifest(out_dir, entries)
     seconds = time.perf_counter() - t_start
     failed = [entries[n] for n in sorted(entries) if entries[n]["status"] != "ok"]
-    return BatchResult(len(rows), len(rows) - len(failed), failed, n_kept, seconds, first_result, rss,
+    return BatchResult(len(rows), len(rows) - len(failed), failed, n_kept, seconds, first_result, rss, cpu,
                        out_dir / MANIFEST, finished)
 
 

@@ -7,7 +7,10 @@ survey's proportions), each row giving stature, chest, waist and hip girth
 as a sizing survey would; the other 22 are predicted.  Every configuration
 writes OBJ files into a temporary folder.  Printed per run: wall time and
 bodies/s including start-up (spawning workers, loading the models), the
-steady rate after the first finished task, and the workers' peak resident
+steady rate after the first finished task (its speed-up over the first
+configuration), the workers' CPU seconds per body (wCPU: the work itself,
+independent of how loaded the machine is), this process's CPU seconds per
+body (cCPU: writing files and the manifest), and the workers' peak resident
 memory.  Also checks that every configuration wrote the same bytes.
 A benchmark that prints numbers, not a test.
 """
@@ -17,8 +20,11 @@ from __future__ import annotations
 import argparse
 import csv
 import hashlib
+import io
+import os
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -71,21 +77,27 @@ def main(argv=None) -> int:
     configs = [("local", 1), ("local", args.workers)] + ([] if args.no_dask else [("dask", args.workers)])
     with tempfile.TemporaryDirectory(prefix="bench_batch_") as tmp:
         tmp = Path(tmp)
+        print(f"load average at start: {' '.join(f'{x:.1f}' for x in os.getloadavg())} ({os.cpu_count()} cores)")
         print(f"{'refine':>6} {'engine':>6} {'workers':>7} {'rows':>5} {'wall s':>7} {'bodies/s':>8} "
-              f"{'steady/s':>8} {'speed-up':>8} {'worker MB':>9}  files")
+              f"{'steady/s':>8} {'speed-up':>8} {'wCPU s/b':>9} {'cCPU s/b':>9} {'worker MB':>9}  files")
         for refine, n in ((False, args.rows), (True, args.refined_rows)):
             src = survey_csv(tmp / f"people_{n}.csv", n)
             base = None
             for engine, workers in configs:
                 out = tmp / f"{'r' if refine else 'n'}_{engine}_{workers}"
-                res = batch.run_batch(src, out, workers=workers, engine=engine, refine=refine, progress=False)
+                cpu0 = time.process_time()
+                res = batch.run_batch(src, out, workers=workers, engine=engine, refine=refine, progress=False,
+                                      stream=io.StringIO())
+                client_cpu = time.process_time() - cpu0
+                worker_cpu = sum(v for v in res.worker_cpu_s.values() if v)
                 assert not res.failed, res.failed[:3]
                 rate = res.total / res.seconds
                 steady = steady_rate(res)
                 base = base or steady
                 rss = max((v for v in res.worker_rss_mb.values() if v), default=float("nan"))
                 print(f"{'yes' if refine else 'no':>6} {engine:>6} {workers:>7} {res.total:>5} {res.seconds:7.1f} "
-                      f"{rate:8.2f} {steady:8.2f} {steady / base:7.2f}x {rss:9.0f}  {digest(out)}", flush=True)
+                      f"{rate:8.2f} {steady:8.2f} {steady / base:7.2f}x {worker_cpu / res.total:9.2f} "
+                      f"{client_cpu / res.total:9.3f} {rss:9.0f}  {digest(out)}", flush=True)
     return 0
 
 

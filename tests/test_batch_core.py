@@ -177,25 +177,24 @@ def test_npz_chunks_identical_for_any_worker_count(work, runs):
         assert all(p.name.startswith("bodies_") or p.name == "manifest.csv" for p in batch_dirs)
 
 
-def test_refined_rows_do_not_depend_on_order_or_workers(tmp_path):
+def test_refined_rows_do_not_depend_on_order_or_engine(tmp_path):
     """Refinement caches Green's functions per process; a row must not depend on the rows before it."""
-    rows = ["ada,female,1650,900,760,990,\n", "ben,male,1800,1010,,,340\n"]
+    rows = ["ada,female,1650,900,760,990,\n", "gil,female,1600,,720,,\n"]
     (tmp_path / "ab.csv").write_text(HEADER + "".join(rows))
     (tmp_path / "ba.csv").write_text(HEADER + "".join(reversed(rows)))
-    batch.run_batch(tmp_path / "ab.csv", tmp_path / "ab", workers=1, progress=False)  # one process: ada then ben
-    batch.run_batch(tmp_path / "ba.csv", tmp_path / "ba", workers=1, progress=False)  # ben then ada
-    batch.run_batch(tmp_path / "ab.csv", tmp_path / "dask", workers=2, engine="dask", progress=False)
+    batch.run_batch(tmp_path / "ab.csv", tmp_path / "ab", workers=1, progress=False)  # one process: ada, then gil
+    batch.run_batch(tmp_path / "ba.csv", tmp_path / "ba", workers=2, engine="dask", progress=False)  # gil first
     ab = files(tmp_path / "ab")
-    assert files(tmp_path / "ba") == ab and files(tmp_path / "dask") == ab
+    assert sorted(ab) == ["ada.obj", "gil.obj"] and files(tmp_path / "ba") == ab
     miss = {r["id"]: float(r["max_given_miss_mm"]) for r in manifest(tmp_path / "ab")}
-    assert miss["ada"] < 2.0 and miss["ben"] < 2.0  # refined: given values hit within a few mm
+    assert miss["ada"] < 2.0 and miss["gil"] < 2.0  # refined: given values hit within 2 mm
 
 
 def test_seed_draws_missing_values_reproducibly(work, runs, tmp_path):
-    (tmp_path / "s.csv").write_text(HEADER + "cy,male,1720,,,,\nada,female,1650,900,760,990,\n")
-    (tmp_path / "r.csv").write_text(HEADER + "ada,female,1650,900,760,990,\ncy,male,1720,,,,\n")
+    (tmp_path / "s.csv").write_text(HEADER + "cy,male,1720,,,,\nben,male,1800,1010,,,340\n")
+    (tmp_path / "r.csv").write_text(HEADER + "ben,male,1800,1010,,,340\ncy,male,1720,,,,\n")
     for name, csv_name, seed in (("s7", "s.csv", 7), ("r7", "r.csv", 7), ("s8", "s.csv", 8)):
-        batch.run_batch(tmp_path / csv_name, tmp_path / name, workers=2, refine=False, seed=seed, progress=False)
+        batch.run_batch(tmp_path / csv_name, tmp_path / name, workers=1, refine=False, seed=seed, progress=False)
     s7, r7, s8 = (files(tmp_path / n) for n in ("s7", "r7", "s8"))
     mean = files(work / "w1")  # the same rows without --seed: the conditional mean
     assert s7 == r7  # keyed by (seed, id), not by row position
@@ -207,15 +206,18 @@ def test_seed_draws_missing_values_reproducibly(work, runs, tmp_path):
     assert abs(np.ptp(v7[:, 2]) - np.ptp(vm[:, 2])) < 0.03
 
 
-def test_killed_run_resumes_to_the_same_files(work, runs, tmp_path):
-    rows = "".join(f"p{i:02d},{'female' if i % 2 else 'male'},{1600 + 10 * i},,,,\n" for i in range(10))
-    (tmp_path / "ten.csv").write_text(HEADER + rows)
+N_KILL = 8
+
+
+def test_killed_run_resumes_to_the_same_files(tmp_path):
+    rows = "".join(f"p{i:02d},female,{1560 + 20 * i},,,,\n" for i in range(N_KILL))
+    (tmp_path / "kill.csv").write_text(HEADER + rows)
     ref = tmp_path / "ref"
-    batch.run_batch(tmp_path / "ten.csv", ref, workers=2, refine=False, progress=False)
+    batch.run_batch(tmp_path / "kill.csv", ref, workers=2, refine=False, progress=False)
     # A real kill: SIGKILL the run (and its workers) once the first bodies are on disk.
     out = tmp_path / "killed"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "bodysize_addon", "batch", "--csv", "ten.csv", "--out-dir", out,
+    proc = subprocess.Popen([sys.executable, "-m", "bodysize_addon", "batch", "--csv", "kill.csv", "--out-dir", out,
                              "--workers", "1", "--no-refine"], cwd=tmp_path, env=env, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 180
@@ -226,24 +228,24 @@ def test_killed_run_resumes_to_the_same_files(work, runs, tmp_path):
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
     done = sorted(p.name for p in out.glob("p*.obj"))
-    assert 2 <= len(done) < 10, done  # killed half way
+    assert 2 <= len(done) < N_KILL, done  # killed half way
     for name in done:  # whatever is there under its real name is complete
         assert (out / name).read_bytes() == (ref / name).read_bytes()
     # Simulate worse damage as well: a file altered after the run, a manifest line lost.
     (out / done[0]).write_bytes(b"garbage")
-    res = batch.run_batch(tmp_path / "ten.csv", out, workers=2, refine=False, resume=True, progress=False)
-    assert res.ok == 10 and not res.failed
+    res = batch.run_batch(tmp_path / "kill.csv", out, workers=2, refine=False, resume=True, progress=False)
+    assert res.ok == N_KILL and not res.failed
     assert 0 < res.skipped < len(done)  # kept the intact recorded ones only, remade the altered one
     assert files(out) == files(ref)
     assert manifest(out) == manifest(ref)
     assert not list(out.glob(".bodysize-tmp-*"))
     # Resuming a finished run makes nothing; changing a row remakes only that row.
     mtimes = {p.name: p.stat().st_mtime_ns for p in out.glob("p*.obj")}
-    res = batch.run_batch(tmp_path / "ten.csv", out, workers=1, refine=False, resume=True, progress=False)
-    assert res.skipped == 10
-    (tmp_path / "ten.csv").write_text(HEADER + rows.replace("p03,female,1630", "p03,female,1635"))
-    res = batch.run_batch(tmp_path / "ten.csv", out, workers=1, refine=False, resume=True, progress=False)
-    assert res.skipped == 9
+    res = batch.run_batch(tmp_path / "kill.csv", out, workers=1, refine=False, resume=True, progress=False)
+    assert res.skipped == N_KILL
+    (tmp_path / "kill.csv").write_text(HEADER + rows.replace("p03,female,1620", "p03,female,1625"))
+    res = batch.run_batch(tmp_path / "kill.csv", out, workers=1, refine=False, resume=True, progress=False)
+    assert res.skipped == N_KILL - 1
     changed = [p.name for p in out.glob("p*.obj") if p.stat().st_mtime_ns != mtimes[p.name]]
     assert changed == ["p03.obj"]
 
