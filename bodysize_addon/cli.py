@@ -171,6 +171,12 @@ def _cmd_joints(args) -> int:
     return 0
 
 
+def _cmd_batch(args) -> int:
+    from .batch import run_cli
+
+    return run_cli(args)
+
+
 def _cmd_rig(args) -> int:
     if args.build:
         return build_module("rig").run_cli(args)
@@ -325,6 +331,54 @@ def _add_rig(sub) -> None:
     p.set_defaults(func=_cmd_rig)
 
 
+def _add_batch(sub) -> None:
+    from .batch import ENGINES, FORMATS, NPZ_CHUNK, default_workers
+
+    p = sub.add_parser(
+        "batch",
+        help="many bodies from a CSV (local worker processes or a Dask cluster)",
+        description="One body per CSV row (id, sex, measurement keys in mm), written to --out-dir "
+        "with a manifest.csv; see docs/batch.md.",
+    )
+    p.add_argument("--csv", required=True, type=Path, help="batch CSV: id, sex and any of the 26 keys (mm)")
+    p.add_argument("--out-dir", required=True, type=Path, help="output folder (created; nothing is written outside)")
+    p.add_argument(
+        "--format",
+        default="obj",
+        choices=FORMATS,
+        help="obj/ply: one file per body; npz: one file per --chunk-size rows (float32 vertices, "
+        "ids, the 26 measured values)",
+    )
+    p.add_argument("--workers", type=int, default=None, help=f"worker processes (default: cores, {default_workers()})")
+    p.add_argument(
+        "--engine",
+        default="local",
+        choices=ENGINES,
+        help="local: worker processes here; dask: a Dask cluster (needs dask[distributed])",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster of --workers)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep rows an earlier run in --out-dir finished with the same content and settings",
+    )
+    p.add_argument("--no-refine", action="store_true", help="skip the trust-region refinement (faster, less exact)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="draw missing measurements from their conditional distribution, seeded per (seed, id); "
+        "default: their conditional mean",
+    )
+    p.add_argument("--chunk-size", type=int, default=NPZ_CHUNK, help=f"npz: bodies per file (default {NPZ_CHUNK})")
+    p.add_argument("--quiet", action="store_true", help="no progress display (the summary is still printed)")
+    p.set_defaults(func=_cmd_batch)
+
+
 # Sub-commands in help order.
 COMMANDS = [
     _add_template,
@@ -334,6 +388,7 @@ COMMANDS = [
     _add_regions,
     _add_train,
     _add_generate,
+    _add_batch,
     _add_evaluate,
     _add_bench,
     _add_joints,
