@@ -12,6 +12,8 @@ Predictions are recomputed in the update callbacks of a value, a lock or the
 sex (never in ``draw()``).  Typing into an unlocked field locks it, as a user
 would expect.  Callbacks write the predicted values back to the same
 properties, so a module-level guard keeps them from re-triggering each other.
+With *Live* on, the same callbacks also ask :mod:`.services.live` to reshape
+the active body (recorded and run once by a timer, never in the callback).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, PointerProperty
 
 from .bodysize_addon.errors import BodysizeError
 from .bodysize_addon.keys import KEYS, RANGES, SEXES
-from .services import session
+from .services import live, session
 from .services.rig_object import RIG_ITEMS
 from .services.settings_io import MeasurementSet
 
@@ -67,8 +69,12 @@ def refresh(settings, context=None) -> None:
         settings.status = ""
 
 
-def apply_values(settings, values: dict, sex: str | None = None, context=None) -> None:
-    """Lock exactly the keys of ``values`` ({key: mm}), unlock the rest, set the sex, then refresh once."""
+def apply_values(settings, values: dict, sex: str | None = None, context=None, live: bool = True) -> None:
+    """Lock exactly the keys of ``values`` ({key: mm}), unlock the rest, set the sex, then refresh once.
+
+    live: with *Live* on, reshape the active body to the new values (Measure Selected
+    passes False: the values come from that body, which must stay as it is).
+    """
     with Quiet():
         if sex is not None:
             settings.sex = sex
@@ -78,6 +84,23 @@ def apply_values(settings, values: dict, sex: str | None = None, context=None) -
             if locked:
                 setattr(settings, k, session.from_mm(values[k]))
     refresh(settings, context)
+    if live:
+        request_live(settings, context)
+
+
+def request_live(settings, context=None) -> bool:
+    """With *Live* on, ask :mod:`.services.live` to reshape the active body to the panel's values (coalesced)."""
+    if not settings.live or _guard[0]:
+        return False
+    context = context or bpy.context
+    scene = settings.id_data.name
+
+    def done(error):
+        sc = bpy.data.scenes.get(scene)
+        if sc is not None:
+            sc.bodysize.status = error or ""
+
+    return live.request(context, context.active_object, settings.sex, locked_values(settings), done)
 
 
 def locked_values(settings) -> dict:
@@ -108,6 +131,7 @@ def _make_value_update(key):
             with Quiet():
                 setattr(self, f"{key}_lock", True)  # the user typed a value: it is an input now
         refresh(self, context)
+        request_live(self, context)
 
     return update
 
@@ -115,11 +139,13 @@ def _make_value_update(key):
 def _on_lock(self, context):
     if not _guard[0]:
         refresh(self, context)
+        request_live(self, context)
 
 
 def _on_sex(self, context):
     if not _guard[0]:
         refresh(self, context)
+        request_live(self, context)
 
 
 def _settings_class():
@@ -136,6 +162,12 @@ def _settings_class():
             name="Refine",
             default=True,
             description="Pull the body onto the measurements after the shape model (slower, more exact)",
+        ),
+        "live": BoolProperty(
+            name="Live",
+            default=False,
+            description="Reshape the active body in place while values change (shape model only, no refinement; "
+            "Update Body refines)",
         ),
         "rig": EnumProperty(
             name="Rig",
@@ -219,6 +251,7 @@ def register():
 
 
 def unregister():
+    live.cancel()
     del bpy.types.WindowManager.bodysize_training
     del bpy.types.Scene.bodysize
     for cls in reversed(classes):

@@ -4,9 +4,16 @@ Each module holds the operators of one job and its ``classes`` tuple; the
 work (objects, export, training, files) is in ``services``, below this floor.
 """
 
-from . import body_ops, export_body, io_measurements, presets, train_model
+from . import body_ops, export_body, io_measurements, presets, train_model, update_ops
 
-classes = (*body_ops.classes, *export_body.classes, *io_measurements.classes, *presets.classes, *train_model.classes)
+classes = (
+    *body_ops.classes,
+    *update_ops.classes,
+    *export_body.classes,
+    *io_measurements.classes,
+    *presets.classes,
+    *train_model.classes,
+)
 
 
 def register():

@@ -13,7 +13,7 @@ from bpy.props import BoolProperty, EnumProperty, StringProperty
 from .. import properties
 from ..bodysize_addon.errors import BodysizeError
 from ..bodysize_addon.keys import GROUPS, KEYS, SEXES, check_value
-from ..services import body_object, session
+from ..services import body_object, session, update
 from ..services.generate import generate_body
 from ..services.rig_object import RIG_ITEMS
 from ..services.summary import generate_message
@@ -70,6 +70,8 @@ class BODYSIZE_OT_measure_selected(bpy.types.Operator):
         from ..bodysize_addon.measure import measure
 
         obj = context.active_object
+        if obj is not None and obj.type == "ARMATURE":  # a body's rig is active: measure its body
+            obj = update.target_of(obj) or obj
         problem = body_object.body_mesh_problem(obj)
         if problem:
             self.report({"ERROR"}, problem)
@@ -91,7 +93,9 @@ class BODYSIZE_OT_measure_selected(bpy.types.Operator):
             self.report({"ERROR"}, f"{obj.name}: {exc}")
             return {"CANCELLED"}
         keep = values if self.lock else {k: v for k, v in values.items() if getattr(s, f"{k}_lock")}
-        properties.apply_values(s, keep, sex=sex, context=context)
+        # live=False: loading the panel from this body must not reshape it (Live would rebuild it
+        # unrefined from its own measurements); the next edit of a value does.
+        properties.apply_values(s, keep, sex=sex, context=context, live=False)
         if not self.lock:  # the unlocked ones still show the measured values, not predictions
             with properties.Quiet():
                 for k, v in values.items():

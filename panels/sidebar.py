@@ -77,6 +77,11 @@ class BODYSIZE_PT_main(_Sidebar, bpy.types.Panel):
         op.rig = s.rig
         row.prop(s, "refine", text="", icon="MODIFIER")
         layout.prop(s, "rig")
+        # in place: the active body (Live reshapes it as values change, Update Body refines)
+        row = layout.row(align=True)
+        row.prop(s, "live", toggle=True, icon="REC" if s.live else "PLAY")
+        row.operator("bodysize.update_body", icon="FILE_REFRESH").refine = s.refine
+        layout.operator("bodysize.add_shape_key", icon="SHAPEKEY_DATA").refine = s.refine
         col = layout.column(align=True)
         col.operator("bodysize.measure_selected", icon="DRIVER_DISTANCE")
         col.operator("bodysize.tape_lines", icon="CURVE_DATA")
@@ -178,6 +183,8 @@ class BODYSIZE_MT_object(bpy.types.Menu):
     def draw(self, context):
         layout = self.layout
         layout.operator("bodysize.measure_selected", icon="DRIVER_DISTANCE")
+        layout.operator("bodysize.update_body", icon="FILE_REFRESH")
+        layout.operator("bodysize.add_shape_key", icon="SHAPEKEY_DATA")
         layout.operator("bodysize.tape_lines", icon="CURVE_DATA")
         layout.operator("bodysize.export_body", icon="EXPORT")
 

@@ -1,0 +1,94 @@
+"""Operators that change the active body in place: Update Body, Add as Shape Key.
+
+Both act on the active body (a mesh in the template topology, or a body's
+armature), read the panel's locked values and generate with refinement as
+Generate does; the in-place work is :mod:`..services.update`, which computes
+everything before writing and leaves the object as it was on an error.
+"""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import BoolProperty, StringProperty
+
+from .. import properties
+from ..bodysize_addon.errors import BodysizeError
+from ..services import body_object, live, session, update
+from ..services.summary import generate_message
+
+
+def _target(context):
+    return update.target_of(context.active_object)
+
+
+class BODYSIZE_OT_update_body(bpy.types.Operator):
+    """Regenerate the active body in place from the panel's values (same object, rig, pose and materials)"""
+
+    bl_idname = "bodysize.update_body"
+    bl_label = "Update Body"
+    bl_options = {"REGISTER", "UNDO"}
+
+    refine: BoolProperty(
+        name="Refine",
+        default=True,
+        description="Pull the body onto the measurements after the shape model (slower, more exact)",
+    )
+
+    @classmethod
+    def poll(cls, context):
+        if _target(context) is None:
+            cls.poll_message_set("select a body (a mesh with the template's 13,380 vertices) or its armature")
+            return False
+        return True
+
+    def execute(self, context):
+        obj = _target(context)
+        s = context.scene.bodysize
+        live.cancel()  # a pending live reshape or settle must not overwrite the refined body
+        try:
+            body = update.update_body(context, obj, s.sex, properties.locked_values(s), refine=self.refine)
+        except BodysizeError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        warnings = list(getattr(body, "warnings", ()))
+        for w in warnings:
+            self.report({"WARNING"}, w)
+        s.status = "; ".join(warnings)
+        self.report({"INFO"}, generate_message(obj.name, body))
+        return {"FINISHED"}
+
+
+class BODYSIZE_OT_add_shape_key(bpy.types.Operator):
+    """Store the panel's body as a shape key of the active body (value 0), to blend or animate"""
+
+    bl_idname = "bodysize.add_shape_key"
+    bl_label = "Add as Shape Key"
+    bl_options = {"REGISTER", "UNDO"}
+
+    name: StringProperty(name="Name", default="", description="Shape key name (empty: the changed measurements)")
+    refine: BoolProperty(
+        name="Refine",
+        default=True,
+        description="Pull the body onto the measurements after the shape model (slower, more exact)",
+    )
+
+    @classmethod
+    def poll(cls, context):
+        return BODYSIZE_OT_update_body.poll(context)
+
+    def execute(self, context):
+        obj = _target(context)
+        s = context.scene.bodysize
+        given = properties.locked_values(s)
+        try:
+            body = session.generator(context, s.sex).generate(given, refine=self.refine)
+            stored = obj[body_object.PROP].to_dict().get("target") if body_object.PROP in obj else None
+            key = update.add_shape_key(obj, body.vertices, self.name or update.shape_key_name(given, stored))
+        except BodysizeError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"{obj.name}: shape key {key.name!r} (value 0)")
+        return {"FINISHED"}
+
+
+classes = (BODYSIZE_OT_update_body, BODYSIZE_OT_add_shape_key)

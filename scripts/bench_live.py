@@ -1,0 +1,106 @@
+"""Benchmark: one Live update, from the panel's property callback to the new vertex positions.
+
+Runs as ``python scripts/bench_live.py`` (the ``bpy`` module) or
+``blender -b -P scripts/bench_live.py -- [--runs 20] [--rig default|game_engine|none]``.
+The extension is loaded from this checkout and registered; a body is generated
+(the default rig, one forearm bone posed), *Live* is switched on, and each run
+sets the locked stature to a new value (the update callback: panel
+predictions + the live request) and then runs the coalescing timer's work
+(:func:`services.live.flush`: predict + shape model + decode, plan, mesh write,
+rig re-placement).  Without a window Blender's timers do not fire on their own,
+so the script calls what the timer calls.
+
+Prints the median of ``--runs`` wall times (ms), the median thread CPU time
+(less sensitive to other processes on a shared machine) and each step's median
+share.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import bpy
+
+ROOT = Path(__file__).resolve().parent.parent
+PKG = "bodysize_bench_live"
+
+
+def _args():
+    argv = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else sys.argv[1:]
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--rig", default="default", choices=("default", "game_engine", "none"))
+    ap.add_argument("--sex", default="female", choices=("female", "male"))
+    return ap.parse_args(argv)
+
+
+def _register():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    spec = importlib.util.spec_from_file_location(PKG, ROOT / "__init__.py", submodule_search_locations=[str(ROOT)])
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[PKG] = module
+    spec.loader.exec_module(module)
+    addon = bpy.context.preferences.addons.new()
+    addon.module = PKG
+    module.register()
+    return module
+
+
+def main() -> int:
+    args = _args()
+    module = _register()
+    live = importlib.import_module(f"{PKG}.services.live")
+    s = bpy.context.scene.bodysize
+    bpy.ops.bodysize.reset()
+    s.sex = args.sex
+    s.stature, s.waist_girth = 1.70, 0.80  # typing a value locks it
+    bpy.ops.bodysize.generate(refine=False, rig=args.rig)
+    obj = bpy.context.active_object
+    if obj.parent is not None:
+        pb = obj.parent.pose.bones[0]
+        pb.rotation_mode = "XYZ"
+        pb.rotation_euler = (0.3, 0.0, 0.2)  # a posed body: the pose must survive, and costs nothing extra
+    s.live = True
+    s.stature = 1.69
+    live.flush()  # warm-up: the first call loads the rig asset and the template loops
+    walls, cpus, steps = [], [], []
+    for i in range(args.runs):
+        t0, c0 = time.perf_counter(), time.thread_time()
+        s.stature = (1700.0 + 5.0 * (i % 7 + 1)) / 1000.0  # the update callback: predictions + live request
+        callback = (time.perf_counter() - t0) * 1000
+        timings = live.flush()  # the timer's work
+        walls.append((time.perf_counter() - t0) * 1000)
+        cpus.append((time.thread_time() - c0) * 1000)
+        if timings is None:
+            print("live update failed:", s.status, file=sys.stderr)
+            return 1
+        steps.append({**timings, "callback": callback})
+    med = statistics.median(walls)
+    print(f"live update ({args.sex}, rig {args.rig}, {args.runs} runs, {os.cpu_count()} cores)")
+    print(f"  median wall   {med:7.1f} ms   (min {min(walls):.1f}, max {max(walls):.1f})")
+    print(f"  median CPU    {statistics.median(cpus):7.1f} ms   (this thread)")
+    names = {
+        "callback": "callback (panel predictions, request)",
+        "predict_decode": "shape model (predict, code, decode)",
+        "plan": "plan (topology check, placement, bones)",
+        "mesh": "mesh write",
+        "rig": "rig (edit-mode bone re-placement)",
+    }
+    for key, label in names.items():
+        m = statistics.median(t[key] for t in steps)
+        print(f"  {label:42s} {m:7.1f} ms  {100 * m / med:5.1f} %")
+    if hasattr(os, "getloadavg"):
+        print("  load average: " + " ".join(f"{x:.1f}" for x in os.getloadavg()))
+    module.unregister()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,167 @@
+"""Live mode: reshape the active body while the panel's values change, coalescing bursts.
+
+The panel's update callbacks (a value, a lock, the sex) call :func:`request`
+with the latest inputs.  It only records them and, when no run is pending,
+registers a one-shot ``bpy.app.timers`` callback; a burst of callbacks (a
+dragged field, a preset writing 26 values) therefore costs one reshape with
+the last values, run when Blender is idle again, and the UI never queues work.
+
+A live reshape is the shape model without refinement and without measuring
+(predict, code, decode: :meth:`Generator.predict` and
+:meth:`Generator.body_from_values`), then :func:`.update.plan` /
+:func:`.update.apply` (mesh, shape keys, rig).  The work that can wait, the
+measurement set ``obj["bodysize"]`` (one measure) and the tape lines, is done
+once the values have been still for :data:`SETTLE_S` seconds.
+
+Without a window (``blender -b``, the ``bpy`` module) timers do not fire by
+themselves: :func:`flush` and :func:`settle_now` run what the timers would.
+"""
+
+from __future__ import annotations
+
+import time
+from types import SimpleNamespace
+
+import bpy
+import numpy as np
+
+from ..bodysize_addon.errors import BodysizeError
+from ..bodysize_addon.keys import KEYS
+from . import body_object, session, update
+
+SETTLE_S = 0.4  # s of stillness before the measurement set and tape lines are brought up to date
+
+_pending: dict = {}  # the latest request: name, sex, given, done, t (perf_counter of the request)
+_settle: dict = {}  # the last reshaped body awaiting its measurement set: name, sex, pred, due
+_running = [False]
+last_timings: dict = {}  # ms of the last live reshape: request, predict_decode, plan, mesh, rig, total
+
+
+def request(context, obj, sex: str, given: dict, done=None) -> bool:
+    """Ask for a live reshape of ``obj`` (the active object: a body or its armature) to ``given`` ({key: mm}).
+
+    Records the request (replacing an earlier one not yet run) and makes sure one
+    timer will run it.  ``done(error)`` is called after the run with None or the
+    one-line reason it changed nothing.  Returns False, scheduling nothing, when
+    ``obj`` is not a mesh with the template's vertex count.
+    """
+    target = update.target_of(obj)
+    if target is None:
+        return False
+    _pending.clear()
+    _pending.update(name=target.name, sex=sex, given=dict(given), done=done, t=time.perf_counter())
+    if not bpy.app.timers.is_registered(_run):
+        bpy.app.timers.register(_run, first_interval=0.0)
+    return True
+
+
+def pending() -> bool:
+    """True while a request waits for its timer."""
+    return bool(_pending)
+
+
+def _run():
+    flush()
+    return None  # one-shot
+
+
+def flush() -> dict | None:
+    """Run the pending request now (what its timer does); returns its timings (ms), None if nothing ran."""
+    if bpy.app.timers.is_registered(_run):
+        bpy.app.timers.unregister(_run)
+    if not _pending or _running[0]:
+        return None
+    req = dict(_pending)
+    _pending.clear()
+    _running[0] = True
+    try:
+        with bpy.context.temp_override(**update.ops_override()):
+            error = _reshape(req)
+    finally:
+        _running[0] = False
+    if req["done"] is not None:
+        req["done"](error)
+    return None if error else dict(last_timings)
+
+
+def _reshape(req) -> str | None:
+    """The live reshape of one request; returns None or the error message (the object is then unchanged)."""
+    obj = bpy.data.objects.get(req["name"])
+    if obj is None:
+        return f"Live: {req['name']} no longer exists"
+    try:
+        t0 = time.perf_counter()
+        gen = session.generator(bpy.context, req["sex"])
+        pred = gen.predict(req["given"])
+        vertices = gen.body_from_values(np.array([pred.values[k] for k in KEYS]))
+        t1 = time.perf_counter()
+        p = update.plan(obj, vertices, cached=True)
+        t2 = time.perf_counter()
+        steps = {}
+        update.apply(p, timings=steps)
+    except BodysizeError as exc:
+        return f"Live: {exc}"
+    t3 = time.perf_counter()
+    last_timings.clear()
+    last_timings.update(
+        request=(t0 - req["t"]) * 1000,
+        predict_decode=(t1 - t0) * 1000,
+        plan=(t2 - t1) * 1000,
+        mesh=steps.get("mesh", 0.0) * 1000,
+        rig=steps.get("rig", 0.0) * 1000,
+        total=(t3 - req["t"]) * 1000,
+    )
+    _settle.clear()
+    _settle.update(name=obj.name, sex=req["sex"], pred=pred, due=time.monotonic() + SETTLE_S)
+    if not bpy.app.timers.is_registered(_settle_tick):
+        bpy.app.timers.register(_settle_tick, first_interval=SETTLE_S)
+    return None
+
+
+def _settle_tick():
+    if not _settle:
+        return None
+    left = _settle["due"] - time.monotonic()
+    if left > 0 or _pending:  # still changing: wait for the burst to end
+        return max(left, 0.05)
+    settle_now()
+    return None
+
+
+def settle_now() -> bool:
+    """Bring the last live-reshaped body's measurement set and tape lines up to date now; False if none waits."""
+    if bpy.app.timers.is_registered(_settle_tick):
+        bpy.app.timers.unregister(_settle_tick)
+    if not _settle:
+        return False
+    job = dict(_settle)
+    _settle.clear()
+    obj = bpy.data.objects.get(job["name"])
+    if update.target_of(obj) is not obj:
+        return False
+    from ..bodysize_addon.measure import measure
+
+    pred = job["pred"]
+    try:
+        measured = measure(update.rest_vertices(obj))
+        body = SimpleNamespace(
+            targets=dict(pred.values),
+            source=dict(pred.source),
+            sd=dict(pred.sd),
+            measured=measured,
+            plausibility=pred.plausibility,
+        )
+        body_object.store_measurements(obj, body, job["sex"])
+        update.redraw_tape_lines(obj)
+    except BodysizeError:
+        return False  # a body the measurer cannot read keeps its last measurement set
+    return True
+
+
+def cancel() -> None:
+    """Drop a pending request and pending settle work (before Update Body, on unregister)."""
+    _pending.clear()
+    _settle.clear()
+    for fn in (_run, _settle_tick):
+        if bpy.app.timers.is_registered(fn):
+            bpy.app.timers.unregister(fn)
