@@ -101,7 +101,7 @@ $(VENV45)/.installed: requirements.txt
 	touch $@
 
 test45: $(VENV45)/.installed model
-	$(VENV45)/bin/python -m pytest -q tests/test_extension.py tests/test_batch.py tests/test_blender_ui.py tests/test_rig.py
+	$(VENV45)/bin/python -m pytest -q tests/test_extension.py tests/test_batch.py tests/test_blender_ui.py tests/test_rig.py tests/test_live.py
 
 clean:
 	rm -rf build dist assets/models

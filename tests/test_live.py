@@ -1,0 +1,491 @@
+"""Editing a body in place: Live, Update Body, Add as Shape Key, the rig following, Measure Selected's loop.
+
+Driven through ``bpy.ops.bodysize.*`` and the panel's properties with the
+``bpy`` module, the add-on registered as in ``tests/test_blender_ui.py`` (a
+private package name here).  Without a window Blender's timers never fire,
+so after a property change the tests call ``services.live.flush()`` (what the
+one-shot timer calls) and ``services.live.settle_now()`` (the settle timer).
+
+The tests share one body (``Body``, generated unrefined, default rig) and run
+in file order; objects are looked up by name because undo (last test) renews
+every datablock.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+if importlib.util.find_spec("bpy") is None:
+    pytest.skip("needs the bpy module", allow_module_level=True)
+
+ROOT = Path(__file__).resolve().parent.parent
+PKG = "bodysize_live_ext"
+_USER = tempfile.mkdtemp(prefix="bodysize-live-user-")
+_OLD_USER_ENV = os.environ.get("BLENDER_USER_RESOURCES")
+if "bpy" not in sys.modules:  # must be set before bpy starts; else the user dirs are the real ones
+    os.environ["BLENDER_USER_RESOURCES"] = _USER
+
+import bpy  # noqa: E402
+
+GIVEN = {"stature": 1720.0, "chest_girth": 960.0, "hip_girth": 1010.0}
+POSED = "lowerarm01.L"
+QUAT = (0.8, 0.6, 0.0, 0.0)
+
+
+@pytest.fixture(scope="module")
+def ext():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    spec = importlib.util.spec_from_file_location(PKG, ROOT / "__init__.py", submodule_search_locations=[str(ROOT)])
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[PKG] = module
+    spec.loader.exec_module(module)
+    addon = bpy.context.preferences.addons.new()
+    addon.module = PKG
+    module.register()
+    yield module
+    module.unregister()
+    bpy.context.preferences.addons.remove(addon)
+    for name in [m for m in sys.modules if m == PKG or m.startswith(PKG + ".")]:
+        del sys.modules[name]
+    shutil.rmtree(_USER, ignore_errors=True)
+    if _OLD_USER_ENV is None:
+        os.environ.pop("BLENDER_USER_RESOURCES", None)
+    else:
+        os.environ["BLENDER_USER_RESOURCES"] = _OLD_USER_ENV
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+def svc(name):
+    return importlib.import_module(f"{PKG}.services.{name}")
+
+
+def settings():
+    return bpy.context.scene.bodysize
+
+
+def set_inputs(values, sex="female"):
+    s = settings()
+    s.live = False
+    bpy.ops.bodysize.reset()
+    s.sex = sex
+    for k, mm in values.items():
+        setattr(s, k, mm / 1000.0)  # typing a value locks it
+
+
+def rest(obj) -> np.ndarray:
+    return svc("update").rest_vertices(obj)
+
+
+def height(obj) -> float:
+    z = rest(obj)[:, 2]
+    return float(z.max() - z.min())
+
+
+def bone_heads(arm) -> np.ndarray:
+    return np.array([b.head_local for b in arm.data.bones])
+
+
+def body_obj():
+    return bpy.data.objects["Body"]
+
+
+def activate(obj):
+    for o in bpy.context.view_layer.objects:
+        o.select_set(o == obj)
+    bpy.context.view_layer.objects.active = obj
+
+
+@pytest.fixture(scope="module")
+def body(ext):
+    """The shared body: unrefined, default rig, dressed with what an update must keep."""
+    set_inputs(GIVEN)
+    assert bpy.ops.bodysize.generate(refine=False, rig="default", name="Body") == {"FINISHED"}
+    obj = bpy.context.active_object
+    assert obj.name == "Body"
+    arm = obj.parent
+    mat = bpy.data.materials.new("Skin")
+    obj.data.materials.append(mat)
+    sub = obj.modifiers.new("Subdivision", "SUBSURF")
+    sub.levels = sub.render_levels = 0
+    obj["note"] = "keep me"
+    prop = bpy.data.objects.new("Prop", None)
+    bpy.context.scene.collection.objects.link(prop)
+    prop.parent = obj
+    root = bpy.data.objects.new("Root", None)
+    bpy.context.scene.collection.objects.link(root)
+    arm.parent = root
+    pb = arm.pose.bones[POSED]
+    pb.rotation_mode = "QUATERNION"
+    pb.rotation_quaternion = QUAT
+    pb.keyframe_insert("rotation_quaternion", frame=1)
+    activate(obj)
+    return obj.name
+
+
+# --------------------------------------------------------------------------- registration, panel
+
+
+def test_registration_and_panel(ext):
+    for name, label in (("update_body", "Update Body"), ("add_shape_key", "Add as Shape Key")):
+        cls = getattr(bpy.types, f"BODYSIZE_OT_{name}")
+        assert cls.bl_label == label and {"REGISTER", "UNDO"} <= set(cls.bl_options)
+        assert "INTERNAL" not in cls.bl_options
+    prop = settings().bl_rna.properties["live"]
+    assert prop.type == "BOOLEAN" and prop.name == "Live" and not settings().live
+    drawn = []
+
+    class Layout:
+        def __getattr__(self, name):
+            return lambda *a, **k: Layout()
+
+        def prop(self, data, name, **kw):
+            assert name in data.bl_rna.properties, name
+            drawn.append(name)
+
+        def operator(self, idname, **kw):
+            mod, _, op = idname.partition(".")
+            getattr(getattr(bpy.ops, mod), op).get_rna_type()
+            drawn.append(idname)
+            return type("Props", (), {})()
+
+    panel = type("Panel", (), {"layout": Layout()})()
+    bpy.types.BODYSIZE_PT_main.draw(panel, bpy.context)
+    bpy.types.BODYSIZE_MT_object.draw(panel, bpy.context)
+    assert "live" in drawn
+    assert drawn.count("bodysize.update_body") == 2 and drawn.count("bodysize.add_shape_key") == 2
+
+
+def test_update_needs_a_body(ext):
+    bpy.context.view_layer.objects.active = None
+    with pytest.raises(RuntimeError):  # poll fails
+        bpy.ops.bodysize.update_body()
+    bpy.ops.mesh.primitive_cube_add()
+    cube = bpy.context.active_object
+    try:
+        with pytest.raises(RuntimeError):
+            bpy.ops.bodysize.update_body()
+        # Live ignores a mesh that is not a body
+        settings().live = True
+        settings().stature = 1.75
+        assert not svc("live").pending()
+    finally:
+        settings().live = False
+        mesh = cube.data
+        bpy.data.objects.remove(cube)
+        bpy.data.meshes.remove(mesh)
+
+
+# --------------------------------------------------------------------------- live
+
+
+def test_live_reshapes_the_active_body_in_place(body):
+    live = svc("live")
+    obj = body_obj()
+    arm = obj.parent
+    s = settings()
+    activate(obj)
+    s.stature = 1.73  # Live off: nothing is scheduled
+    assert not live.pending()
+    s.stature = GIVEN["stature"] / 1000.0
+    before = {
+        "pointer": obj.as_pointer(),
+        "arm": arm.as_pointer(),
+        "objects": len(bpy.data.objects),
+        "meshes": len(bpy.data.meshes),
+        "matrix": np.array(obj.matrix_world),
+        "modifiers": [(m.name, m.type) for m in obj.modifiers],
+        "groups": [g.name for g in obj.vertex_groups],
+        "action": arm.animation_data.action.name,
+    }
+    z0, head0 = height(obj), arm.data.bones["head"].head_local.z
+    s.live = True
+    s.stature = 1.80
+    s.stature = 1.81
+    s.stature = 1.82  # a burst: one pending request, one timer, the last value wins
+    assert live.pending() and bpy.app.timers.is_registered(live._run)
+    timings = live.flush()
+    assert timings is not None and not live.pending() and not bpy.app.timers.is_registered(live._run)
+    assert live.flush() is None  # nothing left to run
+    assert s.status == ""
+    dz = (height(obj) - z0) * 1000
+    assert abs(dz - 100.0) < 10.0, dz
+    obj = bpy.data.objects["Body"]
+    assert obj.as_pointer() == before["pointer"] and obj.parent.as_pointer() == before["arm"]
+    assert (len(bpy.data.objects), len(bpy.data.meshes)) == (before["objects"], before["meshes"])
+    assert np.allclose(np.array(obj.matrix_world), before["matrix"])
+    assert [(m.name, m.type) for m in obj.modifiers] == before["modifiers"]
+    assert [g.name for g in obj.vertex_groups] == before["groups"]
+    assert obj.material_slots[0].material.name == "Skin" and obj["note"] == "keep me"
+    assert bpy.data.objects["Prop"].parent == obj and arm.parent.name == "Root"
+    assert abs(rest(obj)[:, 2].min()) < 1e-6  # still on its floor
+    # the rig followed: the head bone moved up with the head, the pose and its action stayed
+    dhead = (arm.data.bones["head"].head_local.z - head0) * 1000
+    assert 0.8 * dz < dhead < 1.1 * dz, (dz, dhead)
+    pb = arm.pose.bones[POSED]
+    assert np.allclose(tuple(pb.rotation_quaternion), QUAT, atol=1e-6)
+    assert arm.animation_data.action.name == before["action"]
+    assert len(bpy.data.armatures) == 1 and len(arm.data.bones) == 163
+
+
+def test_settle_updates_measurement_set_and_tape_lines(body):
+    live = svc("live")
+    obj = body_obj()
+    activate(obj)
+    assert bpy.ops.bodysize.tape_lines() == {"FINISHED"}
+    tapes = {c["bodysize_tape"]: c for c in obj.children if "bodysize_tape" in c}
+    top = max(p.co.z for p in tapes["stature"].data.splines[0].points)
+    settings().stature = 1.85
+    live.flush()
+    assert live.settle_now() and not live.settle_now()
+    props = obj["bodysize"].to_dict()
+    assert props["target"]["stature"] == pytest.approx(1850.0, abs=1e-3)
+    assert abs(props["achieved"]["stature"] - 1850.0) < 20.0  # unrefined
+    tapes = {c["bodysize_tape"]: c for c in obj.children if "bodysize_tape" in c}
+    assert len(tapes) == 26
+    new_top = max(p.co.z for p in tapes["stature"].data.splines[0].points)
+    assert 0.015 < new_top - top < 0.045, (top, new_top)  # the stature tape went up with the body
+    bpy.ops.bodysize.tape_lines(remove=True)
+
+
+def test_update_body_refines_in_place(body):
+    from bodysize_addon.measure import measure
+    from bodysize_addon.rig import bone_positions, load_rig
+
+    obj = body_obj()
+    arm = obj.parent
+    s = settings()
+    s.live = False
+    s.stature = 1.82
+    activate(obj)
+    pointer = obj.as_pointer()
+    assert bpy.ops.bodysize.update_body() == {"FINISHED"}
+    assert obj.as_pointer() == pointer and len([o for o in bpy.data.objects if o.type == "MESH"]) == 1
+    v = rest(obj)
+    got = measure(v)
+    for k, target in {**GIVEN, "stature": 1820.0}.items():
+        assert abs(got[k] - target) < 2.0, (k, got[k])
+    props = obj["bodysize"].to_dict()
+    assert props["target"]["stature"] == pytest.approx(1820.0, abs=1e-3) and props["source"]["stature"] == "input"
+    assert abs(props["achieved"]["stature"] - 1820.0) < 2.0
+    heads, tails, _, _ = bone_positions(v, load_rig("default"))
+    names = load_rig("default").names
+    assert np.abs(bone_heads(arm) - heads[[names.index(b.name) for b in arm.data.bones]]).max() < 1e-5
+    assert np.allclose(tuple(arm.pose.bones[POSED].rotation_quaternion), QUAT, atol=1e-6)
+    assert [m.type for m in obj.modifiers] == ["ARMATURE", "SUBSURF"] and obj.modifiers[0].object == arm
+    assert obj["note"] == "keep me" and bpy.data.objects["Prop"].parent == obj
+
+
+def test_rig_follows_in_the_armature_frame(body):
+    """A moved armature, and a body moved under it: the bones still sit on the mesh's joints."""
+    from bodysize_addon.rig import bone_positions, load_rig
+
+    obj = body_obj()
+    arm = obj.parent
+    s = settings()
+    activate(obj)
+    arm.location, arm.rotation_euler = (1.0, 2.0, 0.0), (0.0, 0.0, 0.7)
+    obj.location = (0.1, 0.0, 0.05)  # in the armature's frame
+    bpy.context.view_layer.update()
+    try:
+        s.live = True
+        s.stature = 1.79
+        assert svc("live").flush() is not None
+        m = np.array(obj.matrix_parent_inverse @ obj.matrix_basis)
+        heads, _, _, _ = bone_positions(rest(obj), load_rig("default"))
+        head = heads[load_rig("default").names.index("head")]
+        expect = m[:3, :3] @ head + m[:3, 3]
+        assert np.abs(np.array(arm.data.bones["head"].head_local) - expect).max() < 1e-5
+    finally:
+        s.live = False
+        arm.location, arm.rotation_euler, obj.location = (0, 0, 0), (0, 0, 0), (0, 0, 0)
+        bpy.context.view_layer.update()
+
+
+# --------------------------------------------------------------------------- nothing half-done
+
+
+def test_failed_update_leaves_the_object_as_it_was(body, monkeypatch):
+    from bodysize_live_ext import properties
+
+    update = svc("update")
+    obj = body_obj()
+    arm = obj.parent
+    activate(obj)
+    v0, b0 = rest(obj), bone_heads(arm)
+    # an invalid value forced past the panel's limits
+    monkeypatch.setattr(properties, "locked_values", lambda s: {"stature": 9000.0})
+    with pytest.raises(RuntimeError, match="outside"):
+        bpy.ops.bodysize.update_body(refine=False)
+    monkeypatch.undo()
+    assert np.array_equal(rest(obj), v0) and np.array_equal(bone_heads(arm), b0)
+
+    # the bones fail half-way: one bone already moved, then an error
+    def broken(eb, bones):
+        eb["head"].head.z += 0.3
+        raise RuntimeError("simulated failure while placing bones")
+
+    monkeypatch.setattr(update, "_place_edit_bones", broken)
+    settings().stature = 1.70
+    with pytest.raises(RuntimeError, match="simulated failure"):
+        bpy.ops.bodysize.update_body(refine=False)
+    assert np.array_equal(rest(obj), v0) and np.abs(bone_heads(arm) - b0).max() < 1e-6
+    assert obj.mode == "OBJECT" and arm.mode == "OBJECT" and bpy.context.view_layer.objects.active == obj
+    # the same failure in Live: the status line says so, the body is unchanged
+    s = settings()
+    s.live = True
+    s.stature = 1.71
+    assert svc("live").flush() is None
+    assert s.status.startswith("Live: ") and "simulated" in s.status
+    assert np.array_equal(rest(obj), v0) and np.abs(bone_heads(arm) - b0).max() < 1e-6
+    s.live = False
+    s.status = ""
+
+
+# --------------------------------------------------------------------------- measure -> tweak -> update
+
+
+def test_measure_tweak_update_loop(body):
+    from bodysize_addon.keys import KEYS
+    from bodysize_addon.measure import measure
+
+    live = svc("live")
+    obj = body_obj()
+    activate(obj)
+    s = settings()
+    s.live = True
+    v0 = rest(obj)
+    assert bpy.ops.bodysize.measure_selected() == {"FINISHED"}
+    assert not live.pending()  # filling the panel from the body does not reshape it
+    assert np.array_equal(rest(obj), v0)
+    measured = measure(svc("body_object").world_vertices(obj))
+    for k in KEYS:
+        assert getattr(s, f"{k}_lock"), k
+        assert abs(getattr(s, k) * 1000 - measured[k]) < 0.01, k
+    # tweak one value: Live reshapes (unrefined), Update Body hits it
+    waist = s.waist_girth * 1000 + 40.0
+    s.waist_girth = waist / 1000
+    assert live.pending()
+    live.flush()
+    assert measure(rest(obj))["waist_girth"] > measured["waist_girth"] + 20
+    s.live = False
+    assert bpy.ops.bodysize.update_body() == {"FINISHED"}
+    assert abs(measure(rest(obj))["waist_girth"] - waist) < 2.0
+
+
+# --------------------------------------------------------------------------- other meshes, shape keys
+
+
+def test_any_template_mesh_is_reshaped(body):
+    update = svc("update")
+    src = body_obj()
+    plain = bpy.data.objects.new("Plain", src.data.copy())
+    bpy.context.scene.collection.objects.link(plain)
+    plain.location = (2.0, 0.0, 0.0)
+    other = rest(src)
+    try:
+        activate(plain)
+        s = settings()
+        s.live = True
+        h0 = height(plain)
+        s.stature = 1.60
+        assert svc("live").flush() is not None
+        assert height(plain) < h0 - 0.1 and np.array_equal(rest(src), other)
+        assert "bodysize" not in plain and tuple(plain.location) == (2.0, 0.0, 0.0)
+        # the same vertex count with other faces is refused with a reason
+        loops = np.empty(len(plain.data.loops), np.int32)
+        plain.data.loops.foreach_get("vertex_index", loops)
+        loops[:4] = loops[[1, 2, 3, 0]]
+        plain.data.loops.foreach_set("vertex_index", loops)
+        assert "not the template's faces" in update.topology_problem(plain)
+    finally:
+        settings().live = False
+        mesh = plain.data
+        bpy.data.objects.remove(plain)
+        bpy.data.meshes.remove(mesh)
+        activate(src)
+
+
+def test_add_shape_key_and_keys_follow_updates(body):
+    update = svc("update")
+    session = svc("session")
+    obj = body_obj()
+    activate(obj)
+    s = settings()
+    set_inputs({"stature": 1650.0, "waist_girth": 740.0})
+    assert obj.data.shape_keys is None
+    assert bpy.ops.bodysize.add_shape_key(refine=False) == {"FINISHED"}
+    kb = obj.data.shape_keys.key_blocks
+    assert [k.name for k in kb] == ["Basis", "bodysize stature 1650 waist_girth 740"]
+    key = kb[1]
+    assert key.value == 0.0 and key.relative_key == kb["Basis"]
+    basis = update._key_co(kb["Basis"].data)
+    want = session.generator(bpy.context, "female").generate({"stature": 1650.0, "waist_girth": 740.0}, refine=False)
+    assert np.abs(update._key_co(key.data) - update.place_like(want.vertices, basis)).max() < 1e-5
+    assert bpy.ops.bodysize.add_shape_key(name="Short", refine=False) == {"FINISHED"}
+    assert kb[-1].name == "Short"
+    # an update writes the Basis (what the viewport shows) and keeps each key's offset from it
+    offset = update._key_co(key.data) - basis
+    s.live = True
+    s.stature = 1.75
+    assert svc("live").flush() is not None
+    s.live = False
+    new_basis = update._key_co(kb["Basis"].data)
+    assert abs(new_basis[:, 2].max() - basis[:, 2].max()) > 0.02
+    assert np.abs(update._key_co(key.data) - new_basis - offset).max() < 1e-5
+    assert np.abs(svc("body_object").local_vertices(obj) - new_basis).max() < 1e-6
+    obj.modifiers["Armature"].show_viewport = False  # the evaluated mesh without the pose
+    try:
+        ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        mesh = ev.to_mesh()
+        co = np.empty(len(mesh.vertices) * 3, np.float32)
+        mesh.vertices.foreach_get("co", co)
+        ev.to_mesh_clear()
+        assert np.abs(co.reshape(-1, 3) - new_basis).max() < 1e-5
+    finally:
+        obj.modifiers["Armature"].show_viewport = True
+
+
+def test_shape_key_name():
+    name = importlib.import_module(f"{PKG}.services.update").shape_key_name
+    given = {"stature": 1650.0, "waist_girth": 740.0, "hip_girth": 1000.0}
+    assert name(given) == "bodysize stature 1650 waist_girth 740 hip_girth 1000"
+    assert name(given, {**given, "stature": 1600.0}) == "bodysize stature 1650"
+    assert name({}) == "bodysize average"
+    assert name({**given, "neck_girth": 350.0, "chest_girth": 900.0}).endswith("+2")
+
+
+# --------------------------------------------------------------------------- undo (last: renews every datablock)
+
+
+def test_undo_after_update_body_restores_the_shape(body):
+    """Update Body is one undo step (bl_options UNDO); undoing it gives back the previous shape and bones.
+
+    In the bpy module (background mode) an operator called from Python does not
+    push its undo step itself; the test pushes what Blender's UI pushes for an
+    UNDO operator: a step before and one named after it.
+    """
+    obj = body_obj()
+    activate(obj)
+    v0, b0 = rest(obj), bone_heads(obj.parent)
+    set_inputs({"stature": 1900.0})
+    activate(obj)
+    bpy.ops.ed.undo_push(message="before Update Body")
+    assert bpy.ops.bodysize.update_body(refine=False) == {"FINISHED"}
+    bpy.ops.ed.undo_push(message=bpy.types.BODYSIZE_OT_update_body.bl_label)
+    assert height(obj) > v0[:, 2].max() + 0.05
+    try:
+        bpy.ops.ed.undo()
+    except RuntimeError as exc:
+        pytest.skip(f"undo is not available in this bpy module: {exc}")
+    obj = body_obj()  # undo renews the datablocks
+    assert np.abs(rest(obj) - v0).max() < 1e-6
+    assert np.abs(bone_heads(obj.parent) - b0).max() < 1e-6
