@@ -310,6 +310,32 @@ def test_rig_follows_in_the_armature_frame(body):
         bpy.context.view_layer.update()
 
 
+def test_live_from_pose_mode_returns_to_pose_mode(body):
+    """An animator posing the rig (armature active, Pose Mode) reshapes the body and stays posing."""
+    obj = body_obj()
+    arm = obj.parent
+    activate(arm)
+    bpy.ops.object.mode_set(mode="POSE")
+    s = settings()
+    try:
+        s.live = True
+        h0 = height(obj)
+        s.stature = 1.76
+        assert svc("live").flush() is not None and s.status == ""
+        assert height(obj) < h0 - 0.01
+        assert bpy.context.view_layer.objects.active == arm and arm.mode == "POSE"
+        assert np.allclose(tuple(arm.pose.bones[POSED].rotation_quaternion), QUAT, atol=1e-6)
+        # Measure Selected with the rig active measures its body
+        assert bpy.ops.bodysize.measure_selected() == {"FINISHED"}
+        from bodysize_addon.measure import measure
+
+        assert s.stature_lock and abs(s.stature * 1000 - measure(rest(obj))["stature"]) < 0.01
+    finally:
+        s.live = False
+        bpy.ops.object.mode_set(mode="OBJECT")
+        activate(obj)
+
+
 # --------------------------------------------------------------------------- nothing half-done
 
 
@@ -435,11 +461,11 @@ def test_add_shape_key_and_keys_follow_updates(body):
     # an update writes the Basis (what the viewport shows) and keeps each key's offset from it
     offset = update._key_co(key.data) - basis
     s.live = True
-    s.stature = 1.75
+    s.stature = 1.55  # shorter than every body before in this module (1.72-1.85 m)
     assert svc("live").flush() is not None
     s.live = False
     new_basis = update._key_co(kb["Basis"].data)
-    assert abs(new_basis[:, 2].max() - basis[:, 2].max()) > 0.02
+    assert basis[:, 2].max() - new_basis[:, 2].max() > 0.1
     assert np.abs(update._key_co(key.data) - new_basis - offset).max() < 1e-5
     assert np.abs(svc("body_object").local_vertices(obj) - new_basis).max() < 1e-6
     obj.modifiers["Armature"].show_viewport = False  # the evaluated mesh without the pose
