@@ -9,6 +9,8 @@ headless ``scripts/batch_generate.py`` share one implementation:
 - :mod:`.body_object`: the body mesh object (data API only) and tape lines;
 - :mod:`.rig_object`: the armature with skin weights for a body object;
 - :mod:`.generate`: one Generate, from measurements to a linked, rigged object;
+- :mod:`.update` and :mod:`.live`: reshape an existing body in place (its rig
+  following), and Live's coalescing timers;
 - :mod:`.export`: the one glTF/FBX/OBJ/.blend export call;
 - :mod:`.training`: the training job the Training operator runs in a thread;
 - :mod:`.summary` and :mod:`.settings_io`: pure Python (no ``bpy``): the
