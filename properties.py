@@ -97,8 +97,9 @@ def request_live(settings, context=None) -> bool:
 
     def done(error):
         sc = bpy.data.scenes.get(scene)
-        if sc is not None:
+        if sc is not None and sc.bodysize.status != (error or ""):
             sc.bodysize.status = error or ""
+            _redraw_sidebars()  # the timer runs outside any panel: show the new status line
 
     return live.request(context, context.active_object, settings.sex, locked_values(settings), done)
 
@@ -121,6 +122,14 @@ def measurement_set(settings) -> MeasurementSet:
         locked=frozenset(k for k in KEYS if getattr(settings, f"{k}_lock")),
         sd={k: session.to_mm(getattr(settings, f"{k}_sd")) for k in KEYS},
     )
+
+
+def _redraw_sidebars() -> None:
+    wm = bpy.context.window_manager
+    for win in wm.windows if wm is not None else ():
+        for area in win.screen.areas if win.screen is not None else ():
+            if area.type == "VIEW_3D":
+                area.tag_redraw()
 
 
 def _make_value_update(key):

@@ -82,7 +82,8 @@ class BODYSIZE_OT_add_shape_key(bpy.types.Operator):
         given = properties.locked_values(s)
         try:
             body = session.generator(context, s.sex).generate(given, refine=self.refine)
-            stored = obj[body_object.PROP].to_dict().get("target") if body_object.PROP in obj else None
+            stored = obj.get(body_object.PROP)
+            stored = stored.to_dict().get("target") if hasattr(stored, "to_dict") else None
             key = update.add_shape_key(obj, body.vertices, self.name or update.shape_key_name(given, stored))
         except BodysizeError as exc:
             self.report({"ERROR"}, str(exc))

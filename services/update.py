@@ -321,7 +321,8 @@ def apply(p: Plan, timings: dict | None = None) -> None:
             timings["rig"] = time.perf_counter() - t1
     except BaseException as exc:
         _write_mesh(p.obj, p.old, [(n, old) for n, old, _new in p.keys])
-        if isinstance(exc, RuntimeError):  # bpy.ops could not switch modes
+        if isinstance(exc, Exception) and not isinstance(exc, BodysizeError):
+            # e.g. the armature is not in this view layer, or bpy.ops could not switch modes
             raise BodysizeError(f"could not re-place the bones of {p.arm.name}: {exc}".strip()) from exc
         raise
 
