@@ -320,8 +320,8 @@ def file_sha256(path) -> str:
 
 def model_files(sex: str) -> tuple[Path, Path]:
     """(shape model, measurement model) files a batch body of ``sex`` is made from."""
+    from .assets import default_model_path
     from .recovery import ansur_model_path
-    from .train import default_model_path
 
     return default_model_path(sex), ansur_model_path(sex)
 
@@ -428,7 +428,7 @@ def make_body(sex: str, ident: str, given: dict, refine: bool = True, seed: int 
         # with other right-hand sides and differs in the last bits from the one a fresh solve
         # gives, so a row's body would depend on the rows before it in this process (measured:
         # it does).  refine() asks get_refiner(energy) positionally: that is this cache entry.
-        get_refiner("smooth")._green.clear()
+        get_refiner("smooth").clear_cache()
     gen.rng = None if seed is None else row_rng(seed, ident)
     try:
         return gen.generate(given, refine=refine)

@@ -106,6 +106,17 @@ class Refiner:
         self._lu = splu(self.A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
         self._green = OrderedDict()  # vertex -> A^-1 e_vertex (13380,)
 
+    def clear_cache(self) -> None:
+        """Forget the cached Green's functions.
+
+        A column solved in a block with others can differ in its last bits from
+        the same column solved alone, so a body refined after other bodies may
+        differ (by ~1e-12 m) from one refined first; callers that promise
+        bit-identical output whatever the order (the batch command) clear it
+        before each body.
+        """
+        self._green.clear()
+
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """A^-1 rhs for rhs (13380, k): one blocked back-substitution (~1.6x faster than column by column)."""
         if rhs.shape[1] == 0:

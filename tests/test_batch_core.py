@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from bodysize_addon import batch
-from bodysize_addon.train import default_model_path
+from bodysize_addon.assets import default_model_path
 
 ROOT = Path(__file__).resolve().parent.parent
 
