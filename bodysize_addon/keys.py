@@ -8,8 +8,6 @@ as bad input (documented in ``docs/measurements.md``).
 
 from __future__ import annotations
 
-import math
-
 from .errors import BodysizeError
 
 # key, kind, ANSUR II column, (min, max) mm accepted as input
@@ -65,14 +63,12 @@ def check_sex(sex: str) -> str:
 
 def check_value(key: str, value) -> float:
     """Validate one measurement given by a user; returns it as float mm."""
+    from .inputs import number, show_value  # ASCII decimal only, finite, length-limited (the one number parser)
+
     if key not in INDEX:
-        raise BodysizeError(f"unknown measurement {key!r}; known: {', '.join(KEYS)}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise BodysizeError(f"{key}: {value!r} is not a number (millimetres)") from None
-    if not math.isfinite(v):
-        raise BodysizeError(f"{key}: {value!r} is not a finite number")
+        raise BodysizeError(f"unknown measurement {show_value(key)}; known: {', '.join(KEYS)}")
+
+    v = number(value, key)
     if v <= 0:
         raise BodysizeError(f"{key}: {v:g} mm must be positive")
     lo, hi = RANGES[key]

@@ -18,56 +18,6 @@ from .errors import BodysizeError
 from .template import N_VERTICES, Template, load_template
 
 
-def _read_obj_vertices(path: Path) -> np.ndarray:
-    rows = []
-    with open(path, encoding="utf-8", errors="replace") as fh:
-        for line in fh:
-            if line.startswith("v "):
-                rows.append(line.split()[1:4])
-    try:
-        return np.array(rows, dtype=np.float64).reshape(-1, 3)
-    except ValueError:
-        raise BodysizeError(f"{path}: an OBJ vertex line is not three numbers") from None
-
-
-def _read_ply_vertices(path: Path) -> np.ndarray:
-    with open(path, "rb") as fh:
-        if fh.readline().strip() != b"ply":
-            raise BodysizeError(f"{path}: not a PLY file")
-        fmt, n_vert, props, in_vertex = None, None, [], False
-        while True:
-            line = fh.readline()
-            if not line:
-                raise BodysizeError(f"{path}: PLY header has no end_header")
-            words = line.decode("ascii", "replace").split()
-            if not words:
-                continue
-            if words[0] == "format":
-                fmt = words[1]
-            elif words[0] == "element":
-                in_vertex = words[1] == "vertex"
-                if in_vertex:
-                    n_vert = int(words[2])
-            elif words[0] == "property" and in_vertex:
-                props.append((words[-1], words[1]))
-            elif words[0] == "end_header":
-                break
-        if n_vert is None or [p[0] for p in props[:3]] != ["x", "y", "z"]:
-            raise BodysizeError(f"{path}: PLY has no x, y, z vertex element")
-        if fmt == "ascii":
-            rows = [fh.readline().split()[:3] for _ in range(n_vert)]
-            return np.array(rows, dtype=np.float64)
-        types = {"float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
-                 "uchar": "u1", "uint8": "u1", "char": "i1", "int8": "i1", "short": "i2",
-                 "ushort": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4"}
-        order = {"binary_little_endian": "<", "binary_big_endian": ">"}.get(fmt)
-        if order is None or any(t not in types for _, t in props):
-            raise BodysizeError(f"{path}: unsupported PLY format {fmt!r}")
-        dtype = np.dtype([(name, order + types[t]) for name, t in props])
-        data = np.frombuffer(fh.read(dtype.itemsize * n_vert), dtype=dtype, count=n_vert)
-        return np.stack([data["x"], data["y"], data["z"]], axis=1).astype(np.float64)
-
-
 def check_vertices(vertices, what: str = "mesh") -> np.ndarray:
     """Validate a body in the template topology; returns (13380, 3) float64.
 
@@ -94,38 +44,27 @@ def check_vertices(vertices, what: str = "mesh") -> np.ndarray:
 
 
 def read_mesh(path: str | os.PathLike) -> np.ndarray:
-    """Vertices (13380, 3) float64 metres of an OBJ or PLY body file."""
-    path = Path(path)
-    if not path.is_file():
-        raise BodysizeError(f"{path}: no such file")
-    suffix = path.suffix.lower()
-    if suffix == ".obj":
-        v = _read_obj_vertices(path)
-    elif suffix == ".ply":
-        v = _read_ply_vertices(path)
-    else:
-        raise BodysizeError(f"{path}: unknown mesh format {suffix!r} (expected .obj or .ply)")
-    return check_vertices(v, str(path))
+    """Vertices (13380, 3) float64 metres of an OBJ or PLY body file (limits: :mod:`.inputs`)."""
+    from .inputs import read_mesh_vertices
+
+    return read_mesh_vertices(path)
 
 
 def _atomic_write(path: Path, write) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        with open(tmp, "wb") as fh:
-            write(fh)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    from .files import atomic_write
+
+    return atomic_write(path, write)
 
 
 def write_obj(path, vertices, template: Template | None = None, header: str = "") -> Path:
     """Write an OBJ with the template's quads and UVs; vertex order preserved."""
+    return _atomic_write(path, obj_writer(vertices, template, header, what=str(path)))
+
+
+def obj_writer(vertices, template: Template | None = None, header: str = "", what: str = "mesh"):
+    """``write(fh)`` writing the OBJ of ``vertices`` to a binary file object (see :class:`.files.Outputs`)."""
     t = template or load_template()
-    v = check_vertices(vertices, str(path))
+    v = check_vertices(vertices, what)
     f = np.concatenate([t.quads[:, :, None] + 1, t.quad_uvs[:, :, None] + 1], axis=2)
 
     def write(fh):
@@ -137,13 +76,18 @@ def write_obj(path, vertices, template: Template | None = None, header: str = ""
         fh.write(b"g body\ns 1\n")
         np.savetxt(fh, f.reshape(len(f), 8), fmt="f %d/%d %d/%d %d/%d %d/%d")
 
-    return _atomic_write(path, write)
+    return write
 
 
 def write_ply(path, vertices, template: Template | None = None) -> Path:
     """Write a binary little-endian PLY (float32 xyz, quads)."""
+    return _atomic_write(path, ply_writer(vertices, template, what=str(path)))
+
+
+def ply_writer(vertices, template: Template | None = None, what: str = "mesh"):
+    """``write(fh)`` writing the binary PLY of ``vertices`` to a binary file object."""
     t = template or load_template()
-    v = check_vertices(vertices, str(path)).astype("<f4")
+    v = check_vertices(vertices, what).astype("<f4")
     faces = np.zeros(len(t.quads), dtype=[("n", "u1"), ("idx", "<i4", (4,))])
     faces["n"] = 4
     faces["idx"] = t.quads
@@ -159,7 +103,17 @@ def write_ply(path, vertices, template: Template | None = None) -> Path:
         fh.write(v.tobytes())
         fh.write(faces.tobytes())
 
-    return _atomic_write(path, write)
+    return write
+
+
+def mesh_writer(path, vertices, template: Template | None = None):
+    """``write(fh)`` for the format of ``path``'s extension (.obj or .ply)."""
+    suffix = Path(path).suffix.lower()
+    if suffix == ".obj":
+        return obj_writer(vertices, template, what=str(path))
+    if suffix == ".ply":
+        return ply_writer(vertices, template, what=str(path))
+    raise BodysizeError(f"{path}: unknown mesh format {suffix!r} (expected .obj or .ply)")
 
 
 def write_mesh(path, vertices, template: Template | None = None) -> Path:

@@ -345,8 +345,10 @@ class MeasurementModel:
         """All 26 measurements from the ``given`` ones ({key: mm}, validated).
 
         Given values pass through unchanged with SD 0; with nothing given the
-        prediction is the population mean.  Predicted values are clipped to
-        ``keys.RANGES``.
+        prediction is the population mean.  When the affine prediction leaves
+        ``keys.RANGES`` or contradicts the given values (``inputs.consistency_problems``)
+        it is made at the body's overall scale instead (:meth:`_scaled_prediction`),
+        clipped to the ranges and put back in order (heights, girth pairs).
         """
         checked = check_values(dict(given))
         pred = self.predictor(checked.keys(), method)
@@ -354,10 +356,16 @@ class MeasurementModel:
         full = self.mean.copy()
         sd = np.zeros(N_KEYS)
         full[pred.missing] = pred.intercept + x_g @ pred.coef
-        # Far outside the population a linear predictor can leave the physical
-        # ranges; clip so a downstream fit never gets an impossible target (such
-        # inputs are always flagged "very unusual").
-        full = np.clip(full, _RANGE_LO, _RANGE_HI)
+        full[pred.given] = x_g
+        if self._sensible(full, pred.missing):
+            pass
+        else:
+            # Far outside the population the affine predictor leaves the physical ranges;
+            # predict at the body's scale, clip what is still outside (a downstream fit never
+            # gets an impossible target; such inputs are flagged "very unusual") and put
+            # clipped values back in order.
+            full = np.clip(self._scaled_prediction(checked, pred, full), _RANGE_LO, _RANGE_HI)
+            full = self._ordered_girths(self._ordered_heights(full, pred.missing), pred.missing)
         sd[pred.missing] = pred.sd
         values = {k: float(v) for k, v in zip(KEYS, full)}
         values.update(checked)
@@ -368,6 +376,110 @@ class MeasurementModel:
             plausibility=self.plausibility(checked),
             method=method,
         )
+
+    @staticmethod
+    def _sensible(full: np.ndarray, missing: np.ndarray) -> bool:
+        """True when predicted values stay in the physical ranges and agree with the given ones."""
+        from .inputs import consistency_problems
+
+        out = (full[missing] < _RANGE_LO[missing]) | (full[missing] > _RANGE_HI[missing])
+        return not out.any() and not consistency_problems(dict(zip(KEYS, full)))
+
+    def _scaled_prediction(self, checked: dict, pred: _Predictor, full: np.ndarray) -> np.ndarray:
+        """Prediction for a body far from the population in overall size: predict at scale, scale back.
+
+        The linear predictor extrapolates a person of stature 500 mm into heights
+        below the physical ranges (clipped, cervicale = acromion = 400).  With
+        s the geometric mean ratio of the given heights and lengths to the
+        population mean, the given values / s are predicted from and the result
+        is multiplied by s: the proportions of a typical body of that size.
+        Returns ``full`` unchanged when no height or length is given.
+        """
+        from .keys import KIND
+
+        lin = [INDEX[k] for k in checked if KIND[k] in ("height", "length")]
+        if not lin:
+            return full
+        scale = float(np.exp(np.mean(np.log(np.array([checked[KEYS[i]] for i in lin]) / self.mean[lin]))))
+        x_g = np.array([checked[KEYS[i]] for i in pred.given], dtype=np.float64) / scale
+        out = full.copy()
+        out[pred.missing] = scale * (pred.intercept + x_g @ pred.coef)
+        return out
+
+    def _ordered_heights(self, full: np.ndarray, missing: np.ndarray) -> np.ndarray:
+        """Predicted heights placed in order between the given ones (clipping must not tie them).
+
+        When the predicted heights, clipped to the ranges, are out of order
+        (e.g. cervicale = acromion = 400 for waist height 250), each predicted
+        height of the chain stature > ... > waist > buttock > crotch > knee is
+        interpolated between its nearest fixed neighbours (given heights, the
+        floor) in proportion to the population's mean heights; the lowest
+        height then outside its range is held at the range's edge and the rest
+        interpolated again.  If the ranges leave no room (cervicale 400 = the
+        lowest acromion height allowed as input), the mean proportions are
+        kept even below a range's minimum: ranges bound inputs.
+        """
+        chain = ("stature", "cervicale_height", "acromion_height", "chest_height", "waist_height",
+                 "buttock_height", "crotch_height", "knee_height")
+        idx = np.array([INDEX[k] for k in chain])
+        mu = np.r_[self.mean[idx], 0.0]  # the floor closes the chain
+        given = np.r_[~np.isin(idx, missing), True]
+        # ANSUR II has buttock points below the crotch: given ones keep their order
+        free = np.ones(len(idx) - 1, dtype=bool)
+        free[5] = not (given[5] and given[6])
+
+        def ordered(h):
+            return bool(np.all((np.diff(h) < 0) | ~free))
+
+        def interpolate(h, fixed):
+            anchors = np.flatnonzero(fixed)
+            for j in np.flatnonzero(~fixed):
+                below, above = anchors[anchors > j][0], anchors[anchors < j]
+                if above.size:
+                    a = above[-1]
+                    h[j] = h[below] + (mu[j] - mu[below]) / (mu[a] - mu[below]) * (h[a] - h[below])
+                elif below < len(h) - 1:  # above the topmost given height: the mean proportions
+                    h[j] = h[below] * mu[j] / mu[below]
+            return h
+
+        out = full.copy()
+        h = np.r_[out[idx], 0.0]
+        if ordered(h[:-1]):
+            return out
+        fixed = given.copy()
+        for _ in range(len(idx)):
+            h = interpolate(h, fixed)
+            clipped = np.clip(h[:-1], _RANGE_LO[idx], _RANGE_HI[idx])
+            moved = np.flatnonzero(clipped != h[:-1])
+            if moved.size == 0:
+                break
+            # the lowest height outside its range is held at the range's edge; the rest re-interpolated
+            h[moved[-1]], fixed[moved[-1]] = clipped[moved[-1]], True
+        if not ordered(h[:-1]):
+            h = interpolate(np.r_[full[idx], 0.0], given.copy())
+        out[idx] = h[:-1]
+        return out
+
+    def _ordered_girths(self, full: np.ndarray, missing: np.ndarray) -> np.ndarray:
+        """Predicted girths and breadths that contradict a pair rule take the population's mean ratio.
+
+        Pairs (``inputs.GIRTH_ORDER``: larger, smaller; ``inputs.GIRTH_BREADTH``:
+        girth >= 2 breadth): the predicted member is set from the other by the
+        ratio of their means (both predicted: the smaller one from the larger).
+        """
+        from .inputs import GIRTH_BREADTH, GIRTH_ORDER
+
+        out = full.copy()
+        pairs = [(a, b, 1.0) for a, b in GIRTH_ORDER] + [(g, b, 2.0) for g, b in GIRTH_BREADTH]
+        for a, b, factor in pairs:
+            i, j = INDEX[a], INDEX[b]
+            if out[i] > factor * out[j] or (i not in missing and j not in missing):
+                continue
+            if j in missing:
+                out[j] = out[i] * self.mean[j] / self.mean[i]
+            else:
+                out[i] = out[j] * self.mean[i] / self.mean[j]
+        return out
 
     def predict_rows(self, given_keys, given_values, method: str = "gaussian") -> np.ndarray:
         """Batch prediction: (n, |g|) mm for ``given_keys`` (in that order) -> (n, 26) mm.
