@@ -11,11 +11,19 @@ model, the measurement model, the decoder's factorisations) so that each
 3. feet on the floor (min z = 0), centred at x = y = 0;
 4. optional refinement (:mod:`.refine`) towards the targets: given values with
    weight 1.0, predicted ones with weight 0.5 and only when missed by > 15 mm.
+
+Any input that passes validation (:func:`.keys.check_values` and the joint rules
+of :func:`.inputs.check_consistent`) yields a body: a decoded body that is
+degenerate (lying, upside down, a tape section missing) is replaced by one
+decoded nearer the population and scaled (:meth:`Generator.decode_safely`), and
+refinement keeps the best iterate.  A given value missed by more than
+``MISS_WARNING_MM`` is named in ``GeneratedBody.warnings``.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -25,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BodysizeError
-from .keys import KEYS, SEXES, check_sex, check_values
+from .keys import KEYS, check_sex, check_values
 
 GIVEN_WEIGHT = 1.0
 PREDICTED_WEIGHT = 0.5
@@ -33,6 +41,8 @@ PREDICTED_TOLERANCE_MM = 15.0
 REFINE_TOLERANCE_MM = 1.0  # a key this close to its target (or its band) needs no further pass
 PREDICTED_OVERSHOOT_MM = 5.0  # a predicted key this far outside its band is worth another pass
 EXTRA_REFINE_PASSES = 2
+MISS_WARNING_MM = 2.0  # a given value missed by more than this is named in the warnings
+FALLBACK_BLENDS = (0.5, 0.0)  # shares of the (scaled) targets' distance from the mean tried after a failed decode
 
 
 @lru_cache(maxsize=1)
@@ -63,6 +73,11 @@ class GeneratedBody:
     plausibility: object
     timings: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
+
+    def misses(self, tolerance_mm: float = MISS_WARNING_MM) -> dict[str, float]:
+        """{key: measured - target mm} of the given keys missed by more than ``tolerance_mm``."""
+        return {k: self.measured[k] - self.targets[k] for k in KEYS
+                if self.source[k] == "input" and abs(self.measured[k] - self.targets[k]) > tolerance_mm}
 
     def report(self) -> dict:
         """JSON-ready report: per key target, source, sd, measured, error; timings."""
@@ -122,48 +137,98 @@ class Generator:
         self.decoder = shared_decoder()
 
     def predict(self, given: dict):
-        """Validated given values -> recovery.Prediction of all 26."""
-        return self.measurements.predict(check_values(given), method=self.method)
+        """Validated given values -> recovery.Prediction of all 26.
+
+        Raises BodysizeError naming the inputs when two given values conflict
+        (:func:`.inputs.check_consistent`: "crotch_height 1700 is above stature 1600").
+        """
+        from .inputs import check_consistent
+
+        return self.measurements.predict(check_consistent(check_values(given)), method=self.method)
+
+    def decode_safely(self, values: np.ndarray) -> tuple[np.ndarray, dict, str]:
+        """(vertices on the floor, measured {key: mm}, how) for (26,) mm targets; never degenerate.
+
+        Far from the training population the shape model can decode a body that
+        is not upright, upside down, or has a tape section missing.  Such a body
+        is our own output, not bad input, so instead of raising, the targets are
+        divided by the body's scale s (given stature / the model's mean), pulled
+        towards the model's mean by the shares ``FALLBACK_BLENDS``, decoded, and
+        the vertices multiplied by s; the last try is the mean body scaled.
+        ``how`` says which: "direct", "scaled", "blend 0.5", "mean scaled".
+        """
+        from .measure import measure
+        from .meshio import check_vertices
+
+        def attempt(vals, scale):
+            try:
+                v = place_on_floor(scale * self.decoder.decode(self.shape.code(vals)))
+                check_vertices(v, "decoded body")
+                m = measure(v)
+            except (BodysizeError, np.linalg.LinAlgError, FloatingPointError):
+                return None
+            if not all(np.isfinite(x) and x > 0 for x in m.values()):
+                return None
+            return v, m
+
+        got = attempt(values, 1.0)
+        if got is not None:
+            return (*got, "direct")
+        mean = np.asarray(self.shape.f_mean, dtype=np.float64)
+        s = float(values[KEYS.index("stature")] / mean[KEYS.index("stature")])
+        tries = [(values / s, "scaled")] if abs(s - 1.0) > 0.02 else []
+        tries += [(mean + a * (values / s - mean), f"blend {a:g}" if a else "mean scaled") for a in FALLBACK_BLENDS]
+        for vals, how in tries:
+            got = attempt(vals, s)
+            if got is not None:
+                return (*got, how)
+        raise BodysizeError("the shape model decodes no usable body, not even its mean body: the model file is broken")
 
     def body_from_values(self, values: np.ndarray) -> np.ndarray:
         """(26,) mm in KEYS order -> (13380, 3) vertices on the floor, unrefined."""
         return place_on_floor(self.decoder.decode(self.shape.code(values)))
 
     def generate(self, given: dict, refine: bool = True) -> GeneratedBody:
-        from .measure import measure
-
         timings = {}
         t0 = time.perf_counter()
         pred = self.predict(given)
         t1 = time.perf_counter()
         timings["predict"] = t1 - t0
+        timings["shape_code"] = 0.0  # part of "decode" (decode_safely codes and decodes)
         values = np.array([pred.values[k] for k in KEYS])
-        code = self.shape.code(values)
         t2 = time.perf_counter()
-        timings["shape_code"] = t2 - t1
-        vertices = place_on_floor(self.decoder.decode(code))
+        vertices, measured, how = self.decode_safely(values)
         t3 = time.perf_counter()
         timings["decode"] = t3 - t2
-        measured = measure(vertices)
         refined = {k: False for k in KEYS}
         if refine:
-            from .refine import refine as refine_body
+            from .refine import objective, refine as refine_body
 
             # Given keys are pulled onto their targets; predicted ones (weight 0.5) only back
             # inside +-15 mm of theirs, also when refining the others makes them drift.
             weights = {k: GIVEN_WEIGHT if pred.source[k] == "input" else PREDICTED_WEIGHT for k in KEYS}
             slack = {k: 0.0 if pred.source[k] == "input" else PREDICTED_TOLERANCE_MM for k in KEYS}
+            best = objective(measured, pred.values, weights, slack)
             # A measurement that takes a maximum or a most-posterior point can switch to another
             # level as the body changes; then the tapes located on the refined body disagree with
             # the ones refinement held fixed.  Refining again from the refined body (tapes
             # re-located there) settles it: a second pass is rare and a third rarer still.
+            # refine() never returns a body further from the targets than its start, so each
+            # pass keeps or improves the best body.
             for _ in range(1 + EXTRA_REFINE_PASSES):
                 miss = [k for k in KEYS if abs(measured[k] - pred.values[k]) > slack[k] + (
                     REFINE_TOLERANCE_MM if pred.source[k] == "input" else PREDICTED_OVERSHOOT_MM)]
                 if not miss:
                     break
-                vertices = place_on_floor(refine_body(vertices, dict(pred.values), weights, slack=slack))
-                measured = measure(vertices)
+                info = {}
+                new = refine_body(vertices, dict(pred.values), weights, slack=slack, info=info)
+                new_measured = info.get("measured")
+                if new_measured is None or info.get("kept_start"):
+                    break  # no improvement possible from here
+                score = objective(new_measured, pred.values, weights, slack)
+                if score >= best:
+                    break
+                vertices, measured, best = place_on_floor(new), new_measured, score
             refined = {k: pred.source[k] == "input" or abs(measured[k] - pred.values[k]) >= PREDICTED_TOLERANCE_MM - 0.5
                        for k in KEYS}
             timings["refine"] = time.perf_counter() - t3
@@ -173,74 +238,65 @@ class Generator:
         if pl.label != "typical":
             warnings.append(f"{pl.label} combination of measurements (p = {pl.p:.3g}); "
                             "the body extrapolates the training population")
-        return GeneratedBody(vertices, dict(pred.values), dict(pred.sd), dict(pred.source),
+        if how != "direct":
+            warnings.append(f"the shape model's body for these values was degenerate; started from "
+                            f"a body nearer the population ({how})")
+        body = GeneratedBody(vertices, dict(pred.values), dict(pred.sd), dict(pred.source),
                              measured, refined, pl, timings, warnings)
+        body.warnings.extend(miss_warnings(body))
+        return body
+
+
+def miss_warnings(body: GeneratedBody, tolerance_mm: float = MISS_WARNING_MM) -> list[str]:
+    """One short line per given key missed by more than ``tolerance_mm``, e.g. for a panel's status line.
+
+    "waist_girth missed by -47.0 mm (2200 asked, 2153.0 on the body)"; empty when every given value is hit.
+    """
+    return [f"{k} missed by {d:+.1f} mm ({body.targets[k]:g} asked, {body.measured[k]:.1f} on the body)"
+            for k, d in body.misses(tolerance_mm).items()]
 
 
 def read_measurement_set(path) -> tuple[dict, str | None]:
-    """({key: mm} inputs, sex or None) from a measurement JSON file.
+    """({key: mm} validated inputs, sex or None) from a measurement JSON file.
 
     Accepts {key: number} or predict's {key: {"value": mm, "source": ...}}
-    (only "input" entries are inputs), with an optional "sex"; a
-    "plausibility" entry is ignored.  Values are validated by the caller.
+    (only "input" entries are inputs), with an optional "sex" (any case); a
+    "plausibility" entry is ignored.  Limits: :func:`.inputs.read_measurement_json`.
     """
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise BodysizeError(f"{path}: no such file") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise BodysizeError(f"{path}: not valid JSON ({exc.__class__.__name__})") from None
-    if not isinstance(data, dict):
-        raise BodysizeError(f"{path}: expected a JSON object of measurement: millimetres")
-    sex = data.pop("sex", None)
-    if sex is not None and sex not in SEXES:
-        raise BodysizeError(f"{path}: unknown sex {sex!r}: expected 'female' or 'male'")
-    out = {}
-    for k, v in data.items():
-        if k == "plausibility":
-            continue
-        if isinstance(v, dict):
-            if v.get("source", "input") != "input":
-                continue  # predicted values in a predict output are not inputs
-            v = v.get("value")
-        out[k] = v
-    return out, sex
+    from .inputs import read_measurement_json
+
+    return read_measurement_json(path)
 
 
 def _cmd_generate(args) -> int:
-    from .meshio import write_mesh
+    from .files import Outputs, check_output_path
+    from .inputs import check_consistent
+    from .meshio import mesh_writer
     from .recovery import parse_settings
 
+    # every output path is checked before the work: a bad one costs nothing and leaves nothing
+    out = check_output_path(args.out, "--out", suffixes=(".obj", ".ply"))
+    rpath = check_output_path(args.report, "--report") if args.report else None
+    if rpath is not None and os.path.abspath(rpath) == os.path.abspath(out):
+        raise BodysizeError(f"--report {rpath} is the same file as --out")
     given = {}
     if args.measurements:
         given, file_sex = read_measurement_set(args.measurements)
         if file_sex is not None and file_sex != args.sex:
             raise BodysizeError(f"{args.measurements}: the file is for sex {file_sex!r}, but --sex {args.sex} was given")
     settings = parse_settings(args.set)
-    given = check_values({**given, **settings})
-    out = Path(args.out)
-    if out.suffix.lower() not in (".obj", ".ply"):
-        raise BodysizeError(f"--out {out}: expected a .obj or .ply file name")
+    given = check_consistent(check_values({**given, **settings}))  # before the (slow) model loading
     gen = Generator(args.sex, args.model, args.measurement_model, args.method)
     body = gen.generate(given, refine=not args.no_refine)
     for w in body.warnings:
         print(f"warning: {w}", file=sys.stderr)
     report = body.report()
-    # Write the report first to a temp name so a failure leaves neither file behind.
-    if args.report:
-        rpath = Path(args.report)
-        rpath.parent.mkdir(parents=True, exist_ok=True)
-        tmp = rpath.with_name(f".{rpath.name}.tmp")
-        tmp.write_text(json.dumps(report, indent=1), encoding="utf-8")
-    try:
-        write_mesh(out, body.vertices)
-    except BaseException:
-        if args.report:
-            tmp.unlink(missing_ok=True)
-        raise
-    if args.report:
-        tmp.replace(rpath)
+    # both files are written to unique temporary names and renamed at the end: an error
+    # leaves neither, and concurrent runs never share a temporary file
+    with Outputs() as files:
+        files.write(out, mesh_writer(out, body.vertices))
+        if rpath is not None:
+            files.write_text(rpath, json.dumps(report, indent=1))
     errs = [abs(body.measured[k] - body.targets[k]) for k in KEYS if body.source[k] == "input"]
     msg = f"wrote {out}"
     if errs:

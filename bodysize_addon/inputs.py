@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BodysizeError
-from .keys import INDEX, KEYS, RANGES, SEXES
+from .keys import KEYS, RANGES, SEXES
 
 MAX_NUMBER_CHARS = 40
 MAX_SET_BYTES = 1_000_000
@@ -292,6 +292,8 @@ def _read_obj(path: Path, data: bytes) -> np.ndarray:
         line = raw.decode("ascii", "replace").strip()
         m = _OBJ_VERTEX.fullmatch(line)
         if m is None:
+            if any(w.lower().lstrip("+-") in ("nan", "inf", "infinity") for w in line.split()[1:4]):
+                raise BodysizeError(f"{path}: line {lineno}: coordinates contain NaN or infinity")
             raise BodysizeError(f"{path}: line {lineno}: a vertex line must be 'v X Y Z' with decimal numbers")
         rows.append(m.groups())
     if len(rows) != N_VERTICES:
@@ -327,7 +329,7 @@ def _ply_header(fh, path: Path):
                                     "'format ascii|binary_little_endian|binary_big_endian 1.0')")
             fmt = words[1]
         elif head == "element":
-            if len(words) != 3 or not re.fullmatch(r"[0-9]{1,12}", words[2]):
+            if len(words) != 3 or not re.fullmatch(r"[0-9]{1,19}", words[2]):
                 raise BodysizeError(f"{path}: bad PLY element line {show_value(' '.join(words))} "
                                     "(expected 'element NAME COUNT' with a whole number)")
             if n_vert is None and words[1] != "vertex" and int(words[2]) > 0:
@@ -456,8 +458,12 @@ def check_measured(values: dict, what: str = "body") -> dict:
 
 
 # --------------------------------------------------------------- model files
-def check_npz_file(path, what: str = "model", max_bytes: int = MAX_NPZ_BYTES) -> Path:
-    """Check an npz before numpy reads it: a regular zip of .npy members declaring <= max_bytes in total."""
+def check_npz_file(path, what: str = "model", max_bytes: int | None = None) -> Path:
+    """Check an npz before numpy reads it: a regular zip of .npy members declaring <= max_bytes in total.
+
+    ``max_bytes`` defaults to :data:`MAX_NPZ_BYTES` (uncompressed): a zip bomb is refused unread.
+    """
+    max_bytes = MAX_NPZ_BYTES if max_bytes is None else max_bytes
     path = Path(path)
     try:
         st = os.stat(path)
@@ -484,7 +490,7 @@ def check_npz_file(path, what: str = "model", max_bytes: int = MAX_NPZ_BYTES) ->
     return path
 
 
-def load_npz_checked(path, what: str = "model", max_bytes: int = MAX_NPZ_BYTES) -> dict[str, np.ndarray]:
+def load_npz_checked(path, what: str = "model", max_bytes: int | None = None) -> dict[str, np.ndarray]:
     """{name: array} of an npz, members checked first, ``allow_pickle=False``, every failure one line."""
     path = check_npz_file(path, what, max_bytes)
     try:

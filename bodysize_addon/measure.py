@@ -256,14 +256,30 @@ class _Measurer:
 
     # -- geometry helpers ----------------------------------------------------
     def align(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Rigidly move ``v`` onto the template about Z. Returns (aligned (n,3), rotation (3,3))."""
+        """Move ``v`` onto the template about Z. Returns (aligned (n,3), orthogonal (3,3) ``rot``).
+
+        ``rot`` is a rotation about Z, or a rotation times the mirror x -> -x
+        when that fits better: a body mirrored in Blender (negative scale
+        applied) keeps its vertex order, so vertex i sits on the other side.
+        Without the mirror the best rotation of such a body turns it by 180
+        degrees (its arms span more than its depth) and every "posterior"
+        landmark lands on the front.  Measurements are invariant under the
+        mirror, so measuring the mirrored-back body gives the original's
+        numbers; gauges map through ``rot`` like for a rotation.
+        """
         xy = v[:, :2] - v[:, :2].mean(axis=0)
-        # rotation by theta maximising sum(ref . R xy): closed-form 2-D Kabsch
-        dot = np.einsum("ij,ij->", xy, self.ref_xy)
-        crs = np.sum(xy[:, 0] * self.ref_xy[:, 1] - xy[:, 1] * self.ref_xy[:, 0])
-        th = np.arctan2(crs, dot)
+        best = None
+        for flip in (1.0, -1.0):  # rotation, or mirror x -> -x then rotation
+            q = xy * np.array([flip, 1.0])
+            # rotation by theta maximising sum(ref . R q): closed-form 2-D Kabsch
+            dot = np.einsum("ij,ij->", q, self.ref_xy)
+            crs = np.sum(q[:, 0] * self.ref_xy[:, 1] - q[:, 1] * self.ref_xy[:, 0])
+            fit = np.hypot(dot, crs)
+            if best is None or fit > best[0] * (1.0 + 1e-9):
+                best = (fit, np.arctan2(crs, dot), flip)
+        _, th, flip = best
         c, s = np.cos(th), np.sin(th)
-        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([flip, 1.0, 1.0])
         out = np.einsum("ij,kj->ik", v, rot)
         out[:, :2] += self.ref_centre - v[:, :2].mean(axis=0) @ rot[:2, :2].T
         return out, rot
@@ -538,7 +554,9 @@ def _cli(args) -> int:
     from .keys import KIND
     from .meshio import read_mesh
 
-    values = measure(read_mesh(args.body))
+    from .inputs import check_measured
+
+    values = check_measured(measure(read_mesh(args.body)), args.body)
     if args.json:
         print(json.dumps({k: round(val, 1) for k, val in values.items()}))
     else:

@@ -231,9 +231,9 @@ class MeasurementModel:
         With ``prefix=None`` a stand-alone model is tried first, then one
         embedded under ``mm_`` (a shape-model file).
         """
-        path = Path(path)
-        if not path.is_file():
-            raise BodysizeError(f"measurement model file not found: {path}")
+        from .inputs import check_npz_file
+
+        path = check_npz_file(path, "measurement model")
         try:
             with np.load(path, allow_pickle=False) as npz:
                 if prefix is None:

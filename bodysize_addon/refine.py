@@ -632,6 +632,22 @@ def _solve_full(x0, gauges, t, sw, refiner, stats):
     return sol.x.reshape(-1, 3)
 
 
+def objective(measured: dict, targets: dict, weights: dict | None = None, slack: dict | None = None) -> float:
+    """How far measured values {key: mm} are from ``targets``: sum_k w_k max(|m_k - t_k| - slack_k, 0)^2.
+
+    The quantity refinement lowers (without the smoothness term); keys with
+    weight 0 (default weight 1, slack 0) do not count.  mm^2.
+    """
+    weights, slack = weights or {}, slack or {}
+    total = 0.0
+    for k, t in targets.items():
+        w = float(weights.get(k, 1.0))
+        if w > 0:
+            e = max(abs(float(measured[k]) - float(t)) - float(slack.get(k, 0.0)), 0.0)
+            total += w * e * e
+    return total
+
+
 def refine(vertices, targets: dict, weights: dict | None = None, *, energy: str = "smooth",
            full: bool = False, max_rounds: int = MAX_ROUNDS, tol_mm: float = TOL_MM,
            slack: dict | None = None, info: dict | None = None) -> np.ndarray:
@@ -643,8 +659,14 @@ def refine(vertices, targets: dict, weights: dict | None = None, *, energy: str 
     slack: {key: mm} dead zone: a key within ``slack`` of its target is not
     pulled at all, one outside only back to the band's edge (the paper's
     "refine a predicted value only if missed by more than 15 mm").
-    info: optional dict filled with diagnostics (energies, timings, rounds).
+    info: optional dict filled with diagnostics (energies, timings, rounds),
+    ``measured`` ({key: mm} of all 26 on the returned body, tapes re-located
+    there) and ``kept_start`` (True when the start was returned).
     Returns the refined (13380, 3) float64 vertices, metres.
+
+    Never worse than the start: the result is measured anew and, when its
+    :func:`objective` is above the start's, or the solve fails (a section
+    degenerates, the body stops being upright), the start is returned.
     """
     x0 = check_vertices(vertices, "body to refine")
     keys, t, w = _check_targets(targets, weights)
@@ -654,25 +676,41 @@ def refine(vertices, targets: dict, weights: dict | None = None, *, energy: str 
         raise BodysizeError(f"max_rounds must be a positive integer, got {max_rounds!r}")
     stats = {"solve_s": 0.0, "lsq_s": 0.0, "locate_s": 0.0, "nfev": 0, "rounds": 0}
     start = time.perf_counter()
+    band = None
+    if slack:
+        band = np.array([float(slack.get(k, 0.0)) for k in keys])
+        if not np.all(np.isfinite(band)) or np.any(band < 0):
+            raise BodysizeError("refinement slack must be finite and >= 0 mm")
+    all_gauges = locate(x0)
+    start_values = {k: g.evaluate(x0) for k, g in all_gauges.items()}
     if not keys:
+        if info is not None:
+            info.update(measured=start_values, kept_start=True)
         return x0.copy()
     refiner = get_refiner(energy)
     t1 = time.perf_counter()
-    all_gauges = locate(x0)
     gauges = [all_gauges[k] for k in keys]
     t2 = time.perf_counter()
     sw = np.sqrt(w)
-    if full:
-        d = _solve_full(x0, gauges, t, sw, refiner, stats)
-    else:
-        band = None
-        if slack:
-            band = np.array([float(slack.get(k, 0.0)) for k in keys])
-            if not np.all(np.isfinite(band)) or np.any(band < 0):
-                raise BodysizeError("refinement slack must be finite and >= 0 mm")
-        d, gauges = _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, band)
-    out = x0 + 1e-3 * d
+    pulled = dict(zip(keys, t))
+    kw = dict(zip(keys, w))
+    ks = dict(zip(keys, band)) if band is not None else None
+    try:
+        if full:
+            d = _solve_full(x0, gauges, t, sw, refiner, stats)
+        else:
+            d, gauges = _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, band)
+        out = x0 + 1e-3 * d
+        located = locate(out)  # checks the result is still an upright body with every tape section
+        out_values = {k: g.evaluate(out) for k, g in located.items()}
+        kept = objective(out_values, pulled, kw, ks) > objective(start_values, pulled, kw, ks)
+    except (ValueError, np.linalg.LinAlgError, FloatingPointError):  # BodysizeError is a ValueError
+        kept, d = True, None
+    if kept:  # the best iterate is the start: never return a body further from the targets
+        out, out_values, d = x0.copy(), start_values, np.zeros_like(x0)
+        gauges = [all_gauges[k] for k in keys]
     if info is not None:
+        info.update(measured=out_values, kept_start=bool(kept))
         vals = np.array([gauge_gradient(g, out)[0] for g in gauges])
         fit = float(np.sum(w * (vals - t) ** 2))
         smooth = refiner.energy_of(d)

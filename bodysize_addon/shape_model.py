@@ -146,22 +146,12 @@ class ShapeModel:
 
     @classmethod
     def load(cls, path: str | Path) -> "ShapeModel":
+        from .inputs import load_npz_checked, validate_shape_model
+
         path = Path(path)
-        if not path.is_file():
+        if not path.exists():
             raise BodysizeError(f"shape model not found: {path} (run 'make model')")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                a = {k: z[k] for k in z.files}
-        except Exception as exc:  # zipfile/pickle/OS errors all mean "not our file"
-            raise BodysizeError(f"{path}: not a readable shape model ({type(exc).__name__})") from None
-        if str(a.get("kind", "")) != "bodysize-shape-model":
-            raise BodysizeError(f"{path}: not a bodysize shape model")
-        if int(a.get("shape_format_version", -1)) != FORMAT_VERSION:
-            raise BodysizeError(
-                f"{path}: shape model format {int(a.get('shape_format_version', -1))}, this version reads {FORMAT_VERSION}; retrain it (make model)"
-            )
-        if tuple(str(k) for k in a["keys"]) != KEYS:
-            raise BodysizeError(f"{path}: shape model has other measurement keys")
+        a = validate_shape_model(load_npz_checked(path, "shape model"), path, FORMAT_VERSION)
         try:
             regions = [
                 RegionModel(

@@ -24,7 +24,7 @@ from bpy.props import BoolProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..bodysize_addon.errors import BodysizeError
-from ..bodysize_addon.keys import KEYS, SEXES, check_values
+from ..bodysize_addon.keys import KEYS
 from . import engine
 
 
@@ -47,10 +47,9 @@ def write_json(path, settings, include_predicted=False) -> None:
 
 def read_json(path) -> tuple[dict, str | None]:
     """({key: mm} inputs, sex or None) from a measurement JSON file."""
-    from ..bodysize_addon.generate import read_measurement_set
+    from ..bodysize_addon.inputs import read_measurement_json
 
-    values, sex = read_measurement_set(path)
-    return check_values(values), sex
+    return read_measurement_json(path)
 
 
 def write_csv(path, settings, include_predicted=False) -> None:
@@ -64,31 +63,9 @@ def write_csv(path, settings, include_predicted=False) -> None:
 
 def read_csv(path) -> tuple[dict, str | None]:
     """({key: mm}, sex or None) from the first data row of a CSV with a header of keys (and optionally sex, id)."""
-    path = Path(path)
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.reader(fh))
-    except FileNotFoundError:
-        raise BodysizeError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise BodysizeError(f"{path}: cannot read ({exc.__class__.__name__})") from None
-    rows = [r for r in rows if any(c.strip() for c in r)]
-    if len(rows) < 2:
-        raise BodysizeError(f"{path}: expected a header row and one row of values")
-    header = [h.strip() for h in rows[0]]
-    row = rows[1] + [""] * (len(header) - len(rows[1]))
-    values, sex = {}, None
-    for h, cell in zip(header, row):
-        cell = cell.strip()
-        if h == "sex":
-            sex = cell or None
-            if sex is not None and sex not in SEXES:
-                raise BodysizeError(f"{path}: unknown sex {sex!r}: expected 'female' or 'male'")
-        elif h == "id":
-            continue
-        elif cell:
-            values[h] = cell  # check_values names unknown columns and non-numeric cells
-    return check_values(values), sex
+    from ..bodysize_addon.inputs import read_measurement_csv
+
+    return read_measurement_csv(path)
 
 
 class _ExportBase(ExportHelper):

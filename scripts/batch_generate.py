@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import csv
 import importlib.util
-import re
 import sys
 import time
 from pathlib import Path
@@ -111,11 +110,6 @@ def read_rows(path: Path, keys) -> list[dict]:
     return rows
 
 
-def safe_name(text: str) -> str:
-    """A file-name-safe version of an id."""
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("._") or "body"
-
-
 def row_request(row: dict, keys, check_sex, check_value, error_type):
     """(sex, {key: mm}) from a CSV row; all problems of the row in one BodysizeError."""
     problems = []
@@ -163,8 +157,19 @@ def remove_body(obj) -> None:
         bpy.data.meshes.remove(mesh)
 
 
-def export(path: Path, fmt: str) -> None:
-    """Export the whole (one-body) scene with Blender's own exporter."""
+def export(path: Path, fmt: str, files_mod=None, out_dir: Path | None = None) -> None:
+    """Export the whole (one-body) scene with Blender's own exporter.
+
+    With ``files_mod`` (bodysize_addon.files) the exporter writes a unique
+    temporary file in the target folder that is renamed onto ``path``: a
+    symlink at ``path`` is replaced, never followed, and a failed export
+    leaves nothing.  ``path`` is first checked to stay inside ``out_dir``.
+    """
+    if files_mod is not None:
+        files_mod.check_output_path(path, "output", inside=out_dir)
+        with files_mod.Outputs() as outs:
+            export(outs.temp_path(path, suffix=path.suffix), fmt)
+        return
     p = str(path)
     if fmt == "glb":
         # extras: the measurement set (custom property "bodysize") travels with the file.
@@ -179,7 +184,7 @@ def export(path: Path, fmt: str) -> None:
         result = bpy.ops.wm.save_as_mainfile(filepath=p, copy=True)
     else:  # argparse choices make this unreachable
         raise ValueError(f"unknown format {fmt!r}")
-    if "FINISHED" not in result or not path.is_file():
+    if "FINISHED" not in result or not path.is_file() or path.stat().st_size == 0:
         raise RuntimeError(f"{fmt} export did not write {path}")
 
 
@@ -194,6 +199,7 @@ def run(args: argparse.Namespace) -> int:
 
     keys_mod = import_module(f"{PACKAGE}.bodysize_addon.keys")
     errors_mod = import_module(f"{PACKAGE}.bodysize_addon.errors")
+    files_mod = import_module(f"{PACKAGE}.bodysize_addon.files")
     generate_mod = import_module(f"{PACKAGE}.bodysize_addon.generate")
     body_object = import_module(f"{PACKAGE}.operators.body_object")
     rig_mod = import_module(f"{PACKAGE}.operators.rig") if args.rig != "none" else None
@@ -209,21 +215,30 @@ def run(args: argparse.Namespace) -> int:
     generators: dict = {}  # sex -> Generator (or the exception its set-up raised)
     ext_suffix = FORMATS[args.format]
     used_names: set[str] = set()
+    seen_ids: set[str] = set()
+    idents = [(row.get("id") or "").strip() or f"row{i}" for i, (_, row) in enumerate(rows, start=1)]
+    # portable file names, unique also on case-insensitive file systems (Ada / ada)
+    names = files_mod.safe_ids(idents)
+    log = files_mod.log_text
     n, ok, failed = len(rows), 0, []
     t_start = time.perf_counter()
     print(f"bodysize batch: {n} row(s) from {args.csv} -> {args.out_dir} ({args.format}, "
           f"{'no refinement' if args.no_refine else 'refined'}, rig {args.rig}; extension at {Path(ext.__file__).parent})",
           flush=True)
     for i, (line, row) in enumerate(rows, start=1):
-        ident = (row.get("id") or "").strip() or f"row{i}"
-        label = f"[{i}/{n}] row {i} (line {line}) id={ident} sex={(row.get('sex') or '').strip() or '?'}"
+        ident = idents[i - 1]
+        # escaped: a newline in an id must not forge a log line
+        label = f"[{i}/{n}] row {i} (line {line}) id={log(ident, 80)} sex={log((row.get('sex') or '').strip() or '?', 20)}"
         t0 = time.perf_counter()
         obj = None
         try:
             sex, given = row_request(row, keys, keys_mod.check_sex, keys_mod.check_value, error_type)
-            name = safe_name(ident)
+            name = names[i - 1]
+            if ident in seen_ids:
+                raise error_type(f"duplicate id {log(ident, 80)!r}")
+            seen_ids.add(ident)
             if name in used_names:
-                raise error_type(f"duplicate id {ident!r} (file name {name}{ext_suffix} already written)")
+                raise error_type(f"duplicate id {log(ident, 80)!r} (file name {name}{ext_suffix} already written)")
             gen = generators.get(sex)
             if gen is None:
                 try:
@@ -239,19 +254,19 @@ def run(args: argparse.Namespace) -> int:
             if rig_mod is not None:
                 rig_mod.add_rig(obj, body.vertices, args.rig)
             out = args.out_dir / f"{name}{ext_suffix}"
-            export(out, args.format)
+            export(out, args.format, files_mod, args.out_dir)
             used_names.add(name)
             ok += 1
             ms = (time.perf_counter() - t0) * 1000
             print(f"{label} ok {ms:.0f} ms -> {out}", flush=True)
             for w in body.warnings:
-                print(f"    warning: {w}", flush=True)
+                print(f"    warning: {log(w, 500)}", flush=True)
         except KeyboardInterrupt:
             raise
         except Exception as ex:
             failed.append(i)
             msg = str(ex) if isinstance(ex, error_type) else f"{type(ex).__name__}: {ex}"
-            print(f"{label} FAILED: {msg}", flush=True)
+            print(f"{label} FAILED: {log(msg, 500)}", flush=True)
         finally:
             if obj is not None:
                 try:
