@@ -13,7 +13,7 @@ MODELS := assets/models/female.npz assets/models/male.npz
 MODEL_SOURCES := $(addprefix bodysize_addon/,population.py measure.py landmarks.py encoding.py shape_model.py selection.py train.py regions.py) \
 	assets/regions.npz assets/landmarks.json assets/template.npz
 
-.PHONY: venv demo test model evaluate bench template clean wheels extension test45
+.PHONY: venv demo test fuzz model evaluate bench template clean wheels extension test45
 # keep the populations: evaluate and bench reuse them
 .SECONDARY: build/population_female.npz build/population_male.npz
 
@@ -40,7 +40,11 @@ demo: venv model
 	$(PY) scripts/demo.py
 
 test: venv model
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -m "not fuzz_slow" tests
+
+# The slow half of the fuzz suite (issue 10): bodies from extreme valid inputs, concurrent runs, batch rows.
+fuzz: venv model
+	$(PY) -m pytest -q -m fuzz_slow tests/test_fuzz.py tests/test_fuzz_slow.py
 
 evaluate: venv model
 	$(PY) -m bodysize_addon evaluate

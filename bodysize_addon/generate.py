@@ -41,6 +41,7 @@ PREDICTED_TOLERANCE_MM = 15.0
 REFINE_TOLERANCE_MM = 1.0  # a key this close to its target (or its band) needs no further pass
 PREDICTED_OVERSHOOT_MM = 5.0  # a predicted key this far outside its band is worth another pass
 EXTRA_REFINE_PASSES = 2
+GIVEN_ONLY_PREDICTED_WEIGHT = 0.02  # predicted keys' weight in the last pass for missed given keys
 MISS_WARNING_MM = 2.0  # a given value missed by more than this is named in the warnings
 FALLBACK_BLENDS = (0.5, 0.0)  # shares of the (scaled) targets' distance from the mean tried after a failed decode
 
@@ -163,8 +164,8 @@ class Generator:
         def attempt(vals, scale):
             try:
                 v = place_on_floor(scale * self.decoder.decode(self.shape.code(vals)))
-                check_vertices(v, "decoded body")
-                m = measure(v)
+                check_vertices(v, "decoded body", upright=False)
+                m = measure(v, upright=False)
             except (BodysizeError, np.linalg.LinAlgError, FloatingPointError):
                 return None
             if not all(np.isfinite(x) and x > 0 for x in m.values()):
@@ -229,6 +230,16 @@ class Generator:
                 if score >= best:
                     break
                 vertices, measured, best = place_on_floor(new), new_measured, score
+            given_targets = {k: pred.values[k] for k in KEYS if pred.source[k] == "input"}
+            if objective(measured, given_targets, slack={k: MISS_WARNING_MM for k in given_targets}) > 0:
+                # Far from the population the many predicted targets (0.5 each) can outvote a given
+                # one; a last pass with them nearly free is kept when it brings the given ones closer.
+                light = {k: GIVEN_WEIGHT if k in given_targets else GIVEN_ONLY_PREDICTED_WEIGHT for k in KEYS}
+                info = {}
+                new = refine_body(vertices, dict(pred.values), light, slack=slack, info=info)
+                if not info.get("kept_start") and "measured" in info and (
+                        objective(info["measured"], given_targets) < objective(measured, given_targets)):
+                    vertices, measured = place_on_floor(new), info["measured"]
             refined = {k: pred.source[k] == "input" or abs(measured[k] - pred.values[k]) >= PREDICTED_TOLERANCE_MM - 0.5
                        for k in KEYS}
             timings["refine"] = time.perf_counter() - t3

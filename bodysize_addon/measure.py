@@ -521,15 +521,19 @@ def _measurer() -> _Measurer:
     return _Measurer()
 
 
-def locate(vertices) -> dict:
-    """Per key (``keys.KEYS`` order) the :class:`Gauge` of this body; vertices (13380, 3) metres."""
-    v = check_vertices(vertices, "body")
+def locate(vertices, *, upright: bool = True) -> dict:
+    """Per key (``keys.KEYS`` order) the :class:`Gauge` of this body; vertices (13380, 3) metres.
+
+    ``upright=False`` skips the lying-down check (bodysize's own bodies, see
+    :func:`.meshio.check_vertices`).
+    """
+    v = check_vertices(vertices, "body", upright=upright)
     return _measurer().locate(v)
 
 
-def measure(vertices) -> dict[str, float]:
+def measure(vertices, *, upright: bool = True) -> dict[str, float]:
     """The 26 measurements in millimetres, ``keys.KEYS`` order; vertices (13380, 3) metres."""
-    v = check_vertices(vertices, "body")
+    v = check_vertices(vertices, "body", upright=upright)
     return {k: g.evaluate(v) for k, g in _measurer().locate(v).items()}
 
 

@@ -18,11 +18,13 @@ from .errors import BodysizeError
 from .template import N_VERTICES, Template, load_template
 
 
-def check_vertices(vertices, what: str = "mesh") -> np.ndarray:
+def check_vertices(vertices, what: str = "mesh", *, upright: bool = True) -> np.ndarray:
     """Validate a body in the template topology; returns (13380, 3) float64.
 
-    Raises BodysizeError for a wrong shape, NaN/inf, or a body lying down
-    (its largest extent must be vertical).
+    Raises BodysizeError for a wrong shape, NaN/inf, a body upside down, or
+    (``upright``, for user meshes) a body lying down: its largest extent must
+    be vertical.  bodysize's own bodies pass ``upright=False``: they are Z up by
+    construction, and a short body's arm span can exceed its height.
     """
     v = np.asarray(vertices, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 3:
@@ -34,7 +36,7 @@ def check_vertices(vertices, what: str = "mesh") -> np.ndarray:
     if not np.isfinite(v).all():
         raise BodysizeError(f"{what}: coordinates contain NaN or infinity")
     extent = v.max(axis=0) - v.min(axis=0)
-    if extent[2] < 1.2 * max(extent[0], extent[1]) or extent[2] <= 0:
+    if extent[2] <= 0 or (upright and extent[2] < 1.2 * max(extent[0], extent[1])):
         raise BodysizeError(f"{what}: the body is not upright (Z up, metres expected); extent {extent.round(3)} m")
     # The head and hands hold most vertices: their median lies above mid-height (0.62 on the template).
     z = v[:, 2]
@@ -64,7 +66,7 @@ def write_obj(path, vertices, template: Template | None = None, header: str = ""
 def obj_writer(vertices, template: Template | None = None, header: str = "", what: str = "mesh"):
     """``write(fh)`` writing the OBJ of ``vertices`` to a binary file object (see :class:`.files.Outputs`)."""
     t = template or load_template()
-    v = check_vertices(vertices, what)
+    v = check_vertices(vertices, what, upright=False)
     f = np.concatenate([t.quads[:, :, None] + 1, t.quad_uvs[:, :, None] + 1], axis=2)
 
     def write(fh):
@@ -87,7 +89,7 @@ def write_ply(path, vertices, template: Template | None = None) -> Path:
 def ply_writer(vertices, template: Template | None = None, what: str = "mesh"):
     """``write(fh)`` writing the binary PLY of ``vertices`` to a binary file object."""
     t = template or load_template()
-    v = check_vertices(vertices, what).astype("<f4")
+    v = check_vertices(vertices, what, upright=False).astype("<f4")
     faces = np.zeros(len(t.quads), dtype=[("n", "u1"), ("idx", "<i4", (4,))])
     faces["n"] = 4
     faces["idx"] = t.quads

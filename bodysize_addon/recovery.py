@@ -357,15 +357,14 @@ class MeasurementModel:
         sd = np.zeros(N_KEYS)
         full[pred.missing] = pred.intercept + x_g @ pred.coef
         full[pred.given] = x_g
-        if self._sensible(full, pred.missing):
-            pass
-        else:
+        if not self._sensible(full, pred.missing):
             # Far outside the population the affine predictor leaves the physical ranges;
             # predict at the body's scale, clip what is still outside (a downstream fit never
             # gets an impossible target; such inputs are flagged "very unusual") and put
-            # clipped values back in order.
+            # clipped heights back in order.
             full = np.clip(self._scaled_prediction(checked, pred, full), _RANGE_LO, _RANGE_HI)
-            full = self._ordered_girths(self._ordered_heights(full, pred.missing), pred.missing)
+            full = self._ordered_heights(full, pred.missing)
+        full = self._ordered_girths(full, pred.missing)
         sd[pred.missing] = pred.sd
         values = {k: float(v) for k, v in zip(KEYS, full)}
         values.update(checked)
@@ -379,11 +378,13 @@ class MeasurementModel:
 
     @staticmethod
     def _sensible(full: np.ndarray, missing: np.ndarray) -> bool:
-        """True when predicted values stay in the physical ranges and agree with the given ones."""
+        """True when predicted values stay in the physical ranges and the heights are in order."""
         from .inputs import consistency_problems
+        from .keys import KIND
 
         out = (full[missing] < _RANGE_LO[missing]) | (full[missing] > _RANGE_HI[missing])
-        return not out.any() and not consistency_problems(dict(zip(KEYS, full)))
+        heights = {k: full[i] for i, k in enumerate(KEYS) if KIND[k] == "height"}
+        return not out.any() and not consistency_problems(heights)
 
     def _scaled_prediction(self, checked: dict, pred: _Predictor, full: np.ndarray) -> np.ndarray:
         """Prediction for a body far from the population in overall size: predict at scale, scale back.

@@ -510,7 +510,7 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
         x = x0 + 1e-3 * d
         if rnd > 0:
             t0 = time.perf_counter()
-            located = locate(x)
+            located = locate(x, upright=False)
             gauges = [located[k] for k in keys]
             stats["locate_s"] += time.perf_counter() - t0
             vals = np.array([g.evaluate(x) for g in gauges])
@@ -661,14 +661,15 @@ def refine(vertices, targets: dict, weights: dict | None = None, *, energy: str 
     "refine a predicted value only if missed by more than 15 mm").
     info: optional dict filled with diagnostics (energies, timings, rounds),
     ``measured`` ({key: mm} of all 26 on the returned body, tapes re-located
-    there) and ``kept_start`` (True when the start was returned).
+    there), ``kept_start`` (True when the start was returned) and
+    ``kept_start_reason`` (why; "" otherwise).
     Returns the refined (13380, 3) float64 vertices, metres.
 
     Never worse than the start: the result is measured anew and, when its
     :func:`objective` is above the start's, or the solve fails (a section
-    degenerates, the body stops being upright), the start is returned.
+    degenerates, the body turns upside down), the start is returned.
     """
-    x0 = check_vertices(vertices, "body to refine")
+    x0 = check_vertices(vertices, "body to refine", upright=False)
     keys, t, w = _check_targets(targets, weights)
     if energy not in ENERGIES:
         raise BodysizeError(f"unknown refinement energy {energy!r}; expected one of {', '.join(ENERGIES)}")
@@ -681,7 +682,7 @@ def refine(vertices, targets: dict, weights: dict | None = None, *, energy: str 
         band = np.array([float(slack.get(k, 0.0)) for k in keys])
         if not np.all(np.isfinite(band)) or np.any(band < 0):
             raise BodysizeError("refinement slack must be finite and >= 0 mm")
-    all_gauges = locate(x0)
+    all_gauges = locate(x0, upright=False)
     start_values = {k: g.evaluate(x0) for k, g in all_gauges.items()}
     if not keys:
         if info is not None:
@@ -701,16 +702,17 @@ def refine(vertices, targets: dict, weights: dict | None = None, *, energy: str 
         else:
             d, gauges = _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, band)
         out = x0 + 1e-3 * d
-        located = locate(out)  # checks the result is still an upright body with every tape section
+        located = locate(out, upright=False)  # checks the result is still a body with every tape section
         out_values = {k: g.evaluate(out) for k, g in located.items()}
         kept = objective(out_values, pulled, kw, ks) > objective(start_values, pulled, kw, ks)
-    except (ValueError, np.linalg.LinAlgError, FloatingPointError):  # BodysizeError is a ValueError
-        kept, d = True, None
+        reason = "the refined body was further from the targets" if kept else ""
+    except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:  # BodysizeError is a ValueError
+        kept, d, reason = True, None, f"{type(exc).__name__}: {exc}"
     if kept:  # the best iterate is the start: never return a body further from the targets
         out, out_values, d = x0.copy(), start_values, np.zeros_like(x0)
         gauges = [all_gauges[k] for k in keys]
     if info is not None:
-        info.update(measured=out_values, kept_start=bool(kept))
+        info.update(measured=out_values, kept_start=bool(kept), kept_start_reason=reason)
         vals = np.array([gauge_gradient(g, out)[0] for g in gauges])
         fit = float(np.sum(w * (vals - t) ** 2))
         smooth = refiner.energy_of(d)

@@ -13,6 +13,11 @@ sys.path.insert(0, str(ROOT))
 ANSUR_DIR = ROOT.parent / "shared" / "data" / "ansur2"
 
 
+def pytest_configure(config):
+    config.addinivalue_line("markers", "fuzz_slow: slow bad/edge-input cases of issue 10, run by `make fuzz` "
+                                       "(`make test` deselects them)")
+
+
 @pytest.fixture(scope="session")
 def template():
     from bodysize_addon.template import load_template

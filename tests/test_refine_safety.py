@@ -1,0 +1,69 @@
+"""Refinement never makes a body worse and never fails (issue 9, item 3): the best iterate is returned."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bodysize_addon import refine as refine_mod
+from bodysize_addon.errors import BodysizeError
+from bodysize_addon.keys import KEYS
+from bodysize_addon.measure import measure
+from bodysize_addon.refine import objective, refine
+
+
+@pytest.fixture(scope="module")
+def body(template):
+    v = template.vertices.astype(np.float64).copy()
+    v[:, 2] -= v[:, 2].min()
+    return v
+
+
+@pytest.fixture(scope="module")
+def targets(body):
+    t = measure(body)
+    t["waist_girth"] += 40.0
+    t["stature"] += 20.0
+    return t
+
+
+def test_a_solve_that_makes_things_worse_returns_the_start(body, targets, monkeypatch):
+    def worse(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, band):
+        d = np.zeros_like(x0)
+        d[:, 0] = 8.0 * np.sin(40 * x0[:, 2])  # ripples of 8 mm: every girth goes up, away from nothing good
+        d[:, 2] = -30.0 * x0[:, 2]  # the body shrinks 30 mm per metre: stature moves away from its target
+        return d, gauges
+
+    monkeypatch.setattr(refine_mod, "_solve_reduced", worse)
+    info = {}
+    out = refine(body, targets, info=info)
+    assert np.array_equal(out, body) and info["kept_start"] is True
+    assert info["measured"] == pytest.approx(measure(body))
+
+
+def test_a_solve_that_fails_returns_the_start(body, targets, monkeypatch):
+    def degenerate(*args, **kwargs):
+        raise BodysizeError("a measurement section became degenerate during refinement")
+
+    monkeypatch.setattr(refine_mod, "_solve_reduced", degenerate)
+    info = {}
+    out = refine(body, targets, info=info)
+    assert np.array_equal(out, body) and info["kept_start"] is True
+
+
+def test_a_real_refinement_improves_and_reports_its_measurements(body, targets):
+    info = {}
+    out = refine(body, targets, info=info)
+    got = measure(out)
+    assert info["kept_start"] is False
+    assert info["measured"] == pytest.approx(got)
+    assert objective(got, targets) < 0.01 * objective(measure(body), targets)
+    assert abs(got["waist_girth"] - targets["waist_girth"]) < 2.0
+
+
+def test_objective_counts_weights_and_slack():
+    m = {k: 100.0 for k in KEYS}
+    t = {"stature": 110.0, "waist_girth": 100.0, "hip_girth": 130.0}
+    assert objective(m, t) == pytest.approx(100.0 + 900.0)
+    assert objective(m, t, {"hip_girth": 0.0}) == pytest.approx(100.0)
+    assert objective(m, t, None, {"stature": 15.0, "hip_girth": 20.0}) == pytest.approx(100.0)
