@@ -17,6 +17,8 @@ import numpy as np
 from .errors import BodysizeError
 from .template import N_VERTICES, Template, load_template
 
+UPRIGHT_RATIO = 0.8  # a user's body is upright when its vertical extent is >= this x its largest horizontal one
+
 
 def check_vertices(vertices, what: str = "mesh", *, upright: bool = True) -> np.ndarray:
     """Validate a body in the template topology; returns (13380, 3) float64.
@@ -36,7 +38,9 @@ def check_vertices(vertices, what: str = "mesh", *, upright: bool = True) -> np.
     if not np.isfinite(v).all():
         raise BodysizeError(f"{what}: coordinates contain NaN or infinity")
     extent = v.max(axis=0) - v.min(axis=0)
-    if extent[2] <= 0 or (upright and extent[2] < 1.2 * max(extent[0], extent[1])):
+    # lying down, the height is the horizontal extent and the vertical one is the body's depth (~0.2 of it);
+    # standing, the arm span can reach the height (T pose) and exceed it on a short body (our own outputs)
+    if extent[2] <= 0 or (upright and extent[2] < UPRIGHT_RATIO * max(extent[0], extent[1])):
         raise BodysizeError(f"{what}: the body is not upright (Z up, metres expected); extent {extent.round(3)} m")
     # The head and hands hold most vertices: their median lies above mid-height (0.62 on the template).
     z = v[:, 2]
