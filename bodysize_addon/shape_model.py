@@ -133,16 +133,10 @@ class ShapeModel:
         return arrays
 
     def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp.npz")
-        try:
-            np.savez_compressed(tmp, **self.to_arrays())
-            tmp.replace(path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-        return path
+        """Write the model to ``path`` (.npz) atomically (unique temporary name, renamed)."""
+        from .files import atomic_savez
+
+        return atomic_savez(Path(path), self.to_arrays())
 
     @classmethod
     def load(cls, path: str | Path) -> "ShapeModel":
