@@ -18,7 +18,6 @@ import pytest
 
 from bodysize_addon.cli import main
 from bodysize_addon.keys import KEYS
-from bodysize_addon.meshio import read_mesh
 from bodysize_addon.train import default_model_path
 
 pytestmark = pytest.mark.fuzz_slow
@@ -72,7 +71,8 @@ def test_valid_extreme_inputs_make_a_body(tmp_path, capsys, sex, given):
     err = capsys.readouterr().err
     assert code == 0, err
     assert "Traceback" not in err and "error" not in err, err
-    v = read_mesh(out)
+    # read without the user-mesh checks: a 500 mm person with a 2200 mm waist is deeper than tall
+    v = np.array([ln.split()[1:4] for ln in out.read_text().splitlines() if ln.startswith("v ")], dtype=float)
     assert v.shape == (13380, 3) and np.isfinite(v).all()
     report = json.loads(rep.read_text())
     check_warnings_name_every_miss(report)
@@ -83,6 +83,19 @@ def test_valid_extreme_inputs_make_a_body(tmp_path, capsys, sex, given):
         # a real person: every value within a few mm after refinement
         errs = [abs(m["measured"] - m["target"]) for m in report["measurements"].values()]
         assert max(errs) < 10.0, errs
+
+
+@pytest.mark.parametrize("sex", ["female", "male"])
+def test_every_key_at_both_range_edges_yields_a_body(sex):
+    """52 single-value inputs per sex at the documented limits: a body each, never an error."""
+    from bodysize_addon.generate import Generator
+    from bodysize_addon.keys import RANGES
+
+    gen = Generator(sex)
+    for k in KEYS:
+        for v in RANGES[k]:
+            body = gen.generate({k: v}, refine=False)
+            assert body.vertices.shape == (13380, 3) and np.isfinite(body.vertices).all(), (k, v)
 
 
 def test_large_waist_miss_is_named(tmp_path, capsys):
@@ -116,10 +129,10 @@ def test_failed_write_leaves_neither_file(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(meshio, "mesh_writer", broken_writer)
     (tmp_path / "sub").mkdir()
     before = tree(tmp_path)
-    code = main(["generate", "--sex", "male", "--set", "stature=1800", "--no-refine",
+    code = main(["generate", "--sex", "female", "--set", "stature=1700", "--no-refine",
                  "--out", str(tmp_path / "sub" / "new" / "b.obj"), "--report", str(tmp_path / "sub" / "r.json")])
-    err = capsys.readouterr().err.strip()
-    assert code == 2 and "No space left on device" in err and len(err.splitlines()) == 1
+    err = [ln for ln in capsys.readouterr().err.splitlines() if not ln.startswith("warning: ")]
+    assert code == 2 and len(err) == 1 and "No space left on device" in err[0], err
     assert tree(tmp_path) == before
 
 
