@@ -84,6 +84,8 @@ def number(value, what: str = "value") -> float:
         s = value.strip()
         if len(s) > MAX_NUMBER_CHARS:
             raise BodysizeError(f"{what}: {show_value(value)} is not a number (more than {MAX_NUMBER_CHARS} characters)")
+        if s.lower().lstrip("+-") in ("nan", "inf", "infinity"):
+            raise BodysizeError(f"{what}: {show_value(value)} is not a finite number")
         if not _NUMBER.fullmatch(s):
             raise BodysizeError(f"{what}: {show_value(value)} is not a number (millimetres, ASCII digits)")
         v = float(s)

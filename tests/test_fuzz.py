@@ -198,7 +198,7 @@ def test_json_and_csv_agree_on_bom_and_sex_case(cwd):
     ("stature=\uff11\uff16\uff15\uff10", "not a number"),
     ("stature=\u0661\u0666\u0665\u0660", "not a number"),
     ("stature=" + "9" * 400, "more than 40 characters"),
-    ("stature=inf", "not a number"),
+    ("stature=inf", "not a finite number"),
     ("stature=0x100", "not a number"),
     ("stature=", "not a number"),
     ("=1650", "expected KEY=MILLIMETRES"),
