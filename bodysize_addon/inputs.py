@@ -481,7 +481,7 @@ def check_npz_file(path, what: str = "model", max_bytes: int | None = None) -> P
         with zipfile.ZipFile(path) as zf:
             infos = zf.infolist()
     except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
-        raise BodysizeError(f"{path}: not a {what} file (not an npz archive: {type(exc).__name__})") from None
+        raise BodysizeError(f"{path}: not a readable {what} file (not an npz archive: {type(exc).__name__})") from None
     total = 0
     for info in infos:
         if not info.filename.endswith(".npy") or info.is_dir():
