@@ -4,13 +4,13 @@ Shipped files are under ``assets/`` next to this package (the extension zip
 keeps that layout): the template, the regions, the landmarks, the joint
 regressor, the two rigs, the ANSUR II measurement models and the default shape
 models ``models/{sex}.npz`` (built by ``make model``).  Every ``.npz`` is read
-by :func:`load_npz`: ``allow_pickle=False`` and one-line errors naming the file
-and what it should have been.
+by :func:`load_npz`: checked by :func:`.inputs.check_npz_file` first,
+``allow_pickle=False``, one-line errors naming the file and what it should
+have been.
 """
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -54,15 +54,18 @@ def load_npz(path, what: str = "file", required=(), missing_hint: str = "") -> d
 
     what: a few words naming the file in messages ("shape model");
     required: array names that must be present; missing_hint: appended to the
-    "not found" message (how to make the file).  A missing file, an unreadable
-    one (not a zip, truncated, pickled objects) or a missing array raises a
-    one-line :class:`BodysizeError`.
+    "not found" message (how to make the file).  Before numpy reads anything,
+    :func:`.inputs.check_npz_file` refuses a folder, a non-zip, members that
+    are not arrays and a declared uncompressed size over its cap (zip bombs).
+    A missing file, an unreadable one (truncated, pickled objects) or a
+    missing array raises a one-line :class:`BodysizeError`.
     """
+    from .inputs import check_npz_file
+
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise BodysizeError(f"{what} not found: {path}{missing_hint}")
-    if not zipfile.is_zipfile(path):  # np.load would call any other file "pickled data"
-        raise BodysizeError(f"{path}: not a readable {what} (not an .npz file)")
+    check_npz_file(path, what)
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}

@@ -6,7 +6,10 @@ Build commands (``population``, ``template``, ``landmarks``,
 ``measurement-models``, ``evaluate``, ``bench`` and the ``--build`` forms)
 are imported only when run, from the ``bodysize_build`` package of a source
 checkout (it is not part of the extension); each exposes ``run_cli(args)``.
-Bad input is reported as one line on stderr with exit status 2.
+Bad input is reported as one line on stderr with exit status 2; anything
+else as one "internal error" line with exit status 1 (``--debug``, anywhere on
+the command line, prints the traceback too).  A closed stdout (``| head``)
+ends the command quietly.
 """
 
 from __future__ import annotations
@@ -14,7 +17,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
+import traceback
 from pathlib import Path
 
 from .errors import BodysizeError
@@ -46,11 +51,12 @@ def _build(name: str):
 
 
 def _cmd_measure(args) -> int:
+    from .inputs import check_measured
     from .keys import KIND
     from .measure import measure
     from .meshio import read_mesh
 
-    values = measure(read_mesh(args.body))
+    values = check_measured(measure(read_mesh(args.body)), args.body)
     if args.json:
         print(json.dumps({k: round(val, 1) for k, val in values.items()}))
     else:
@@ -81,11 +87,18 @@ def _cmd_predict(args) -> int:
 
 
 def _cmd_generate(args) -> int:
+    from .files import Outputs, check_output_path
     from .generate import Generator, read_measurement_set
+    from .inputs import check_consistent
     from .keys import check_values
-    from .meshio import write_mesh
+    from .meshio import mesh_writer
     from .recovery import parse_settings
 
+    # every output path is checked before the work: a bad one costs nothing and leaves nothing
+    out = check_output_path(args.out, "--out", suffixes=(".obj", ".ply"))
+    rpath = check_output_path(args.report, "--report") if args.report else None
+    if rpath is not None and os.path.abspath(rpath) == os.path.abspath(out):
+        raise BodysizeError(f"--report {rpath} is the same file as --out")
     given = {}
     if args.measurements:
         given, file_sex = read_measurement_set(args.measurements)
@@ -94,29 +107,18 @@ def _cmd_generate(args) -> int:
                 f"{args.measurements}: the file is for sex {file_sex!r}, but --sex {args.sex} was given"
             )
     settings = parse_settings(args.set)
-    given = check_values({**given, **settings})
-    out = Path(args.out)
-    if out.suffix.lower() not in (".obj", ".ply"):
-        raise BodysizeError(f"--out {out}: expected a .obj or .ply file name")
+    given = check_consistent(check_values({**given, **settings}))  # before the (slow) model loading
     gen = Generator(args.sex, args.model, args.measurement_model, args.method)
     body = gen.generate(given, refine=not args.no_refine)
     for w in body.warnings:
         print(f"warning: {w}", file=sys.stderr)
     report = body.report()
-    # Write the report first to a temp name so a failure leaves neither file behind.
-    if args.report:
-        rpath = Path(args.report)
-        rpath.parent.mkdir(parents=True, exist_ok=True)
-        tmp = rpath.with_name(f".{rpath.name}.tmp")
-        tmp.write_text(json.dumps(report, indent=1), encoding="utf-8")
-    try:
-        write_mesh(out, body.vertices)
-    except BaseException:
-        if args.report:
-            tmp.unlink(missing_ok=True)
-        raise
-    if args.report:
-        tmp.replace(rpath)
+    # both files are written to unique temporary names and renamed at the end: an error
+    # leaves neither, and concurrent runs never share a temporary file
+    with Outputs() as files:
+        files.write(out, mesh_writer(out, body.vertices))
+        if rpath is not None:
+            files.write_text(rpath, json.dumps(report, indent=1))
     errs = [abs(body.measured[k] - body.targets[k]) for k in KEYS if body.source[k] == "input"]
     msg = f"wrote {out}"
     if errs:
@@ -342,10 +344,22 @@ COMMANDS = [
 ]
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (exit 2), like every other bad input."""
+
+    def error(self, message):
+        from .files import log_text
+
+        self.exit(2, f"{self.prog}: error: {log_text(message, 300)} (see --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="python -m bodysize_addon",
         description="Personalised human bodies from body measurements (block optimization method).",
+    )
+    parser.add_argument(
+        "--debug", action="store_true", help="on an internal error, print the traceback (may be given anywhere)"
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in COMMANDS:
@@ -353,14 +367,45 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+def _quiet_stdout() -> None:
+    """After a broken pipe: point stdout at /dev/null so the interpreter's final flush stays quiet."""
     try:
-        return int(args.func(args) or 0)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass  # stdout is not a real file (captured in tests)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .files import log_text
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    argv = ["--debug"] * debug + [a for a in argv if a != "--debug"]
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, inside the handlers, not at interpreter exit
+        return code
     except BodysizeError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        if debug:
+            traceback.print_exc()
+        print(f"error: {log_text(exc, 2000)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        _quiet_stdout()
+        return 1
+    except SystemExit:
+        raise
+    except Exception as exc:  # a bug, not bad input: one line, the traceback on request
+        if debug:
+            traceback.print_exc()
+        print(
+            f"internal error: {type(exc).__name__}: {log_text(exc, 300)} (rerun with --debug for the traceback)",
+            file=sys.stderr,
+        )
+        return 1

@@ -88,7 +88,9 @@ class Measurer:
         }
 
     def align(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Rigidly move ``v`` onto the template about Z. Returns (aligned (n,3), rotation (3,3))."""
+        """Move ``v`` onto the template about Z (rotation, or mirror and rotation: :func:`.geometry.align_about_z`).
+
+        Returns (aligned (n,3), orthogonal (3,3) rot)."""
         return align_about_z(v, self.ref_xy, self.ref_centre)
 
     def section(self, v, normal, point, mesh: Mesh | None = None) -> Section:

@@ -134,29 +134,20 @@ class ShapeModel:
         return arrays
 
     def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp.npz")
-        try:
-            np.savez_compressed(tmp, **self.to_arrays())
-            tmp.replace(path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-        return path
+        """Write the model to ``path`` (.npz) atomically (unique temporary name, renamed)."""
+        from .files import atomic_savez
+
+        return atomic_savez(Path(path), self.to_arrays())
 
     @classmethod
     def load(cls, path: str | Path) -> ShapeModel:
+        """Read and validate a shape model (:func:`.assets.load_npz`, then :func:`.inputs.validate_shape_model`)."""
+        from .inputs import validate_shape_model
+
         path = Path(path)
-        a = load_npz(path, "shape model", missing_hint=" (run 'make model')")
-        if str(a.get("kind", "")) != "bodysize-shape-model":
-            raise BodysizeError(f"{path}: not a bodysize shape model")
-        if int(a.get("shape_format_version", -1)) != FORMAT_VERSION:
-            raise BodysizeError(
-                f"{path}: shape model format {int(a.get('shape_format_version', -1))}, this version reads {FORMAT_VERSION}; retrain it (make model)"
-            )
-        if tuple(str(k) for k in a["keys"]) != KEYS:
-            raise BodysizeError(f"{path}: shape model has other measurement keys")
+        a = validate_shape_model(
+            load_npz(path, "shape model", missing_hint=" (run 'make model')"), path, FORMAT_VERSION
+        )
         try:
             regions = [
                 RegionModel(

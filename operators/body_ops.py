@@ -67,6 +67,7 @@ class BODYSIZE_OT_measure_selected(bpy.types.Operator):
     )
 
     def execute(self, context):
+        from ..bodysize_addon.inputs import check_body_vertices, check_measured
         from ..bodysize_addon.measure import measure
 
         obj = context.active_object
@@ -75,7 +76,12 @@ class BODYSIZE_OT_measure_selected(bpy.types.Operator):
             self.report({"ERROR"}, problem)
             return {"CANCELLED"}
         try:
-            values = measure(body_object.world_vertices(obj))
+            v = body_object.world_vertices(obj)
+            if body_object.PROP in obj:
+                # bodysize's own body: Z up by construction; a short body's arm span may exceed its height
+                values = measure(v, upright=False)
+            else:  # a user's mesh: metres-sized and standing (the unit is named otherwise)
+                values = check_measured(measure(check_body_vertices(v, obj.name)), obj.name)
         except BodysizeError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}

@@ -11,6 +11,7 @@ import bpy
 from bpy.props import EnumProperty
 from bpy_extras.io_utils import ExportHelper
 
+from ..bodysize_addon.errors import BodysizeError
 from ..services import export
 from ..services.body_object import body_and_rig
 
@@ -55,6 +56,9 @@ class BODYSIZE_OT_export_body(bpy.types.Operator, ExportHelper):
         self.check(context)
         try:
             export.export(self.filepath, self.file_format, objects=(body, arm))
+        except BodysizeError as exc:  # a path that cannot be written: the message names it
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
         except RuntimeError as exc:
             self.report({"ERROR"}, f"{self.filepath}: {exc}")
             return {"CANCELLED"}

@@ -10,6 +10,11 @@ whole one-body scene), so both write files with the same exporter options:
   vertex groups travel as skin weights);
 - OBJ: ``wm.obj_export`` without materials (mesh only);
 - BLEND: a copy of the current file (``wm.save_as_mainfile(copy=True)``).
+
+The exporter writes a unique temporary file in the target folder that is
+renamed onto the path at the end (:class:`bodysize_addon.files.Outputs`): a
+symlink at the path is replaced, never followed, and a failed export leaves
+nothing behind.
 """
 
 from __future__ import annotations
@@ -18,22 +23,32 @@ from pathlib import Path
 
 import bpy
 
+from ..bodysize_addon import files
+
 FORMATS = {"glb": ".glb", "fbx": ".fbx", "obj": ".obj", "blend": ".blend"}  # format -> file name extension
 
 
-def export(path, fmt: str, objects=None) -> None:
+def export(path, fmt: str, objects=None, inside=None) -> None:
     """Write ``path`` in format ``fmt`` (a key of :data:`FORMATS`, any case).
 
     objects: the objects to export (e.g. a body and its armature), selected
     for the exporter and the user's selection and active object restored
     afterwards; None exports the whole scene.  The .blend format always
-    saves the whole file.  Raises RuntimeError when the exporter fails or
-    writes no file.
+    saves the whole file.  inside: an output folder ``path`` must stay in
+    (no ``..``, no symlink out of it; the batch script's ``--out-dir``).
+    Raises BodysizeError for a path that cannot be written, RuntimeError when
+    the exporter fails or writes no (or an empty) file.
     """
     fmt = fmt.lower()
     if fmt not in FORMATS:
         raise ValueError(f"unknown export format {fmt!r}: choose one of {', '.join(FORMATS)}")
-    path = Path(path)
+    path = files.check_output_path(path, "export", inside=inside)
+    with files.Outputs() as outs:
+        tmp = outs.temp_path(path, suffix=path.suffix)
+        _export_selected(tmp, fmt, objects)
+
+
+def _export_selected(path: Path, fmt: str, objects) -> None:
     if objects is None:
         result = _export(str(path), fmt, selected=False)
     else:
@@ -55,7 +70,7 @@ def export(path, fmt: str, objects=None) -> None:
             for o in previous:
                 o.select_set(True)
             view_layer.objects.active = active
-    if "FINISHED" not in result or not path.is_file():
+    if "FINISHED" not in result or not path.is_file() or path.stat().st_size == 0:
         raise RuntimeError(f"{fmt} export did not write {path}")
 
 
