@@ -45,7 +45,11 @@ def export(path, fmt: str, objects=None, inside=None) -> None:
     path = files.check_output_path(path, "export", inside=inside)
     with files.Outputs() as outs:
         tmp = outs.temp_path(path, suffix=path.suffix)
-        _export_selected(tmp, fmt, objects)
+        try:
+            _export_selected(tmp, fmt, objects)
+        finally:
+            if fmt == "blend":  # saving over the empty placeholder makes a backup of it: not ours to leave
+                Path(f"{tmp}1").unlink(missing_ok=True)
 
 
 def _export_selected(path: Path, fmt: str, objects) -> None:
