@@ -17,7 +17,7 @@ MODEL_SOURCES := bodysize_build/population.py \
 	  shape_model.py selection.py training.py regions.py) \
 	assets/regions.npz assets/landmarks.json assets/template.npz
 
-.PHONY: venv demo lint test model evaluate bench template clean wheels extension test45
+.PHONY: venv demo lint test fuzz model evaluate bench template clean wheels extension test45
 # keep the populations: evaluate and bench reuse them
 .SECONDARY: build/population_female.npz build/population_male.npz
 
@@ -49,7 +49,11 @@ lint: venv
 	$(PY) -m ruff format --check .
 
 test: venv model lint
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -m "not fuzz_slow" tests
+
+# The slow half of the fuzz suite (issue 10): bodies from extreme valid inputs, concurrent runs, batch rows.
+fuzz: venv model
+	$(PY) -m pytest -q -m fuzz_slow tests/test_fuzz.py tests/test_fuzz_slow.py
 
 evaluate: venv model
 	$(PY) -m bodysize_addon evaluate

@@ -12,7 +12,7 @@ Measuring is two steps, so that a fixed definition can be differentiated:
 
 The body may stand anywhere with any heading about Z: it is first aligned to
 the template by a rigid motion (rotation about Z + translation, least squares
-over all vertices); gauges are expressed in the input's own frame.  Left and
+over all vertices; a mirrored body is mirrored back first); gauges are expressed in the input's own frame.  Left and
 right limb measurements are the mean of both sides.  Definitions are listed
 in ``docs/measurements.md``.
 """
@@ -37,21 +37,25 @@ class Contour:
     polylines: tuple
 
 
-def locate(vertices) -> dict:
-    """Per key (``keys.KEYS`` order) the :class:`Gauge` of this body; vertices (13380, 3) metres."""
-    v = check_vertices(vertices, "body")
+def locate(vertices, *, upright: bool = True) -> dict:
+    """Per key (``keys.KEYS`` order) the :class:`Gauge` of this body; vertices (13380, 3) metres.
+
+    ``upright=False`` skips the lying-down check (bodysize's own bodies, see
+    :func:`.meshio.check_vertices`).
+    """
+    v = check_vertices(vertices, "body", upright=upright)
     return get_measurer().locate(v)
 
 
-def measure(vertices) -> dict[str, float]:
+def measure(vertices, *, upright: bool = True) -> dict[str, float]:
     """The 26 measurements in millimetres, ``keys.KEYS`` order; vertices (13380, 3) metres."""
-    v = check_vertices(vertices, "body")
+    v = check_vertices(vertices, "body", upright=upright)
     return {k: g.evaluate(v) for k, g in get_measurer().locate(v).items()}
 
 
-def measure_with_contours(vertices) -> tuple[dict[str, float], dict[str, Contour]]:
-    """(values mm, {key: Contour}) with contours in the input's own frame (metres)."""
-    v = check_vertices(vertices, "body")
+def measure_with_contours(vertices, *, upright: bool = True) -> tuple[dict[str, float], dict[str, Contour]]:
+    """(values mm, {key: Contour}) with contours in the input's own frame (metres); ``upright`` as in :func:`locate`."""
+    v = check_vertices(vertices, "body", upright=upright)
     gauges = get_measurer().locate(v)
     values = {k: g.evaluate(v) for k, g in gauges.items()}
     contours = {k: Contour(k, g.closed, g.polylines(v)) for k, g in gauges.items()}

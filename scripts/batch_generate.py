@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import re
 import sys
 import time
 from pathlib import Path
@@ -93,11 +92,6 @@ def read_rows(path: Path, settings_io) -> list:
     return rows
 
 
-def safe_name(text: str) -> str:
-    """A file-name-safe version of an id."""
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("._") or "body"
-
-
 def clear_scene() -> None:
     """Remove every object (and the mesh/curve data they leave unused)."""
     for obj in list(bpy.data.objects):
@@ -127,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
     from importlib import import_module
 
     errors_mod = import_module(f"{PACKAGE}.bodysize_addon.errors")
+    files_mod = import_module(f"{PACKAGE}.bodysize_addon.files")
     generate_mod = import_module(f"{PACKAGE}.bodysize_addon.generate")
     settings_io = import_module(f"{PACKAGE}.services.settings_io")
     body_object = import_module(f"{PACKAGE}.services.body_object")
@@ -144,6 +139,11 @@ def run(args: argparse.Namespace) -> int:
     generators: dict = {}  # sex -> Generator (or the exception its set-up raised)
     ext_suffix = export.FORMATS[args.format]
     used_names: set[str] = set()
+    seen_ids: set[str] = set()
+    idents = [row.get("id") or f"row{i}" for i, row in enumerate(rows, start=1)]
+    # portable file names, unique also on case-insensitive file systems (Ada / ada)
+    names = files_mod.safe_ids(idents)
+    log = files_mod.log_text
     n, ok, failed = len(rows), 0, []
     t_start = time.perf_counter()
     print(
@@ -152,15 +152,19 @@ def run(args: argparse.Namespace) -> int:
         flush=True,
     )
     for i, row in enumerate(rows, start=1):
-        ident = row.get("id") or f"row{i}"
-        label = f"[{i}/{n}] row {i} (line {row.line}) id={ident} sex={row.get('sex') or '?'}"
+        ident = idents[i - 1]
+        # escaped: a newline in an id must not forge a log line
+        label = f"[{i}/{n}] row {i} (line {row.line}) id={log(ident, 80)} sex={log(row.get('sex') or '?', 20)}"
         t0 = time.perf_counter()
         obj = None
         try:
             sex, given = settings_io.parse_row(row, require_sex=True)
-            name = safe_name(ident)
+            name = names[i - 1]
+            if ident in seen_ids:
+                raise error_type(f"duplicate id {log(ident, 80)!r}")
+            seen_ids.add(ident)
             if name in used_names:
-                raise error_type(f"duplicate id {ident!r} (file name {name}{ext_suffix} already written)")
+                raise error_type(f"duplicate id {log(ident, 80)!r} (file name {name}{ext_suffix} already written)")
             gen = generators.get(sex)
             if gen is None:
                 try:
@@ -175,19 +179,19 @@ def run(args: argparse.Namespace) -> int:
                 bpy.context.scene.collection, body, name=name, sex=sex, rig=args.rig, select=False
             )
             out = args.out_dir / f"{name}{ext_suffix}"
-            export.export(out, args.format)
+            export.export(out, args.format, inside=args.out_dir)
             used_names.add(name)
             ok += 1
             ms = (time.perf_counter() - t0) * 1000
             print(f"{label} ok {ms:.0f} ms -> {out}", flush=True)
             for w in body.warnings:
-                print(f"    warning: {w}", flush=True)
+                print(f"    warning: {log(w, 500)}", flush=True)
         except KeyboardInterrupt:
             raise
         except Exception as ex:
             failed.append(i)
             msg = str(ex) if isinstance(ex, error_type) else f"{type(ex).__name__}: {ex}"
-            print(f"{label} FAILED: {msg}", flush=True)
+            print(f"{label} FAILED: {log(msg, 500)}", flush=True)
         finally:
             if obj is not None:
                 try:

@@ -211,7 +211,8 @@ def add_tape_lines(body_obj: bpy.types.Object, vertices, keys=None) -> list:
     """
     from ..bodysize_addon.measure import measure_with_contours
 
-    _values, contours = measure_with_contours(np.asarray(vertices, dtype=np.float64))
+    # bodysize's own bodies skip the lying-down check (a short body's arm span may exceed its height)
+    _values, contours = measure_with_contours(np.asarray(vertices, dtype=np.float64), upright=PROP not in body_obj)
     remove_tape_lines(body_obj)
     colls = list(body_obj.users_collection) or [bpy.context.scene.collection]
     made = []
