@@ -356,6 +356,11 @@ def _generator(sex: str):
     return gen
 
 
+def ensure_generator(sex: str) -> None:
+    """Set up this process's generator of ``sex`` now (raises what its set-up raises, e.g. a missing model)."""
+    _generator(sex)
+
+
 def sample_missing(model, pred, rng: np.random.Generator):
     """A copy of recovery.Prediction ``pred`` whose predicted values are drawn from their joint
     conditional Gaussian N(mu_m|g, S_mm - S_mg S_gg^-1 S_gm) of ``model`` (mm), clipped to RANGES."""

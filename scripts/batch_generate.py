@@ -77,6 +77,13 @@ def parse_args(args: list[str]) -> argparse.Namespace:
         choices=("default", "game_engine", "none"),
         help="skeleton and skin weights (default: MakeHuman's default rig; none: mesh only)",
     )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="draw the missing measurements from their conditional distribution, seeded per (seed, id), "
+        "as `python -m bodysize_addon batch --seed` does (default: their conditional mean)",
+    )
     return parser.parse_args(args)
 
 
@@ -122,7 +129,9 @@ def run(args: argparse.Namespace) -> int:
 
     errors_mod = import_module(f"{PACKAGE}.bodysize_addon.errors")
     files_mod = import_module(f"{PACKAGE}.bodysize_addon.files")
-    generate_mod = import_module(f"{PACKAGE}.bodysize_addon.generate")
+    # the bodies come from the core batch engine (the same bytes as `python -m bodysize_addon batch`
+    # with one BLAS thread); this script does only the Blender part: objects, rig, export
+    batch_mod = import_module(f"{PACKAGE}.bodysize_addon.batch")
     settings_io = import_module(f"{PACKAGE}.services.settings_io")
     body_object = import_module(f"{PACKAGE}.services.body_object")
     services_generate = import_module(f"{PACKAGE}.services.generate")
@@ -136,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"cannot create output directory {args.out_dir}: {ex}") from None
 
     clear_scene()
-    generators: dict = {}  # sex -> Generator (or the exception its set-up raised)
+    setup_errors: dict = {}  # sex -> the exception its generator's set-up raised
     ext_suffix = export.FORMATS[args.format]
     used_names: set[str] = set()
     seen_ids: set[str] = set()
@@ -165,16 +174,15 @@ def run(args: argparse.Namespace) -> int:
             seen_ids.add(ident)
             if name in used_names:
                 raise error_type(f"duplicate id {log(ident, 80)!r} (file name {name}{ext_suffix} already written)")
-            gen = generators.get(sex)
-            if gen is None:
-                try:
-                    gen = generate_mod.Generator(sex)
-                except Exception as ex:  # e.g. missing shape model: every row of this sex fails the same way
-                    gen = ex
-                generators[sex] = gen
-            if isinstance(gen, Exception):
-                raise gen
-            body = gen.generate(given, refine=not args.no_refine)
+            setup = setup_errors.get(sex)
+            if setup is not None:  # e.g. a missing shape model: every row of this sex fails the same way
+                raise setup
+            try:
+                batch_mod.ensure_generator(sex)
+            except Exception as ex:
+                setup_errors[sex] = ex
+                raise
+            body = batch_mod.make_body(sex, ident, given, refine=not args.no_refine, seed=args.seed)
             obj = services_generate.add_body(
                 bpy.context.scene.collection, body, name=name, sex=sex, rig=args.rig, select=False
             )
