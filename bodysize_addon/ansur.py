@@ -169,3 +169,35 @@ def split_indices(n: int, seed: int = 0, test_fraction: float = 0.1) -> tuple[np
     n_test = min(max(int(round(n * test_fraction)), 1), n - 1)
     perm = np.random.default_rng(seed).permutation(n)
     return np.sort(perm[n_test:]), np.sort(perm[:n_test])
+
+
+# The ANSUR II held-out test set (issue 9): a seeded 10 % of each sex's file
+# rows, never used for training shape models, fitting MakeHuman weights or
+# fitting the measurement models.  Seed 0 is the split evaluate's Figure 4 and
+# recovery_report already used, so their published ANSUR numbers stay held-out.
+HOLDOUT_SEED = 0
+HOLDOUT_FRACTION = 0.1
+
+
+def holdout_split(sex: str) -> tuple[np.ndarray, np.ndarray]:
+    """(train_idx, test_idx) over the rows of the ANSUR II file of ``sex``, in file order.
+
+    Deterministic (:func:`split_indices` with ``HOLDOUT_SEED`` and
+    ``HOLDOUT_FRACTION`` over ``ANSUR_ROWS[sex]`` rows): female 1787 / 199,
+    male 3674 / 408.  Everything fitted to ANSUR II uses only train_idx;
+    test_idx are the real people every result is measured on.
+    """
+    check_sex(sex)
+    return split_indices(ANSUR_ROWS[sex], seed=HOLDOUT_SEED, test_fraction=HOLDOUT_FRACTION)
+
+
+def read_ansur_split(sex: str, part: str, data_dir: str | Path | None = None) -> np.ndarray:
+    """(n, 26) mm of the ANSUR II rows of ``part`` = 'train' or 'test' (:func:`holdout_split`)."""
+    if part not in ("train", "test"):
+        raise BodysizeError(f"unknown ANSUR II part {part!r}: expected 'train' or 'test'")
+    rows = read_ansur(sex, data_dir)
+    if len(rows) != ANSUR_ROWS[sex]:
+        raise BodysizeError(f"ANSUR II {sex} file has {len(rows)} rows, expected {ANSUR_ROWS[sex]}: "
+                            "the held-out split is defined over the public file's rows")
+    train, test = holdout_split(sex)
+    return rows[train if part == "train" else test]

@@ -146,10 +146,10 @@ def evaluate_sex(sex: str, quick: bool, progress) -> dict:
     trials = 20 if quick else 100
     M_train = M_base if quick else measure_all(pop.vertices[train_idx])
     fig_pop = evaluate_recovery(M_train, M_test, n_given=range(1, 11), trials=trials, seed=0)
-    from .ansur import read_ansur
+    from .ansur import holdout_split, read_ansur
 
     rows_a = read_ansur(sex)
-    tr, te = split_indices(len(rows_a), seed=0, test_fraction=0.1)
+    tr, te = holdout_split(sex)
     fig_ansur = evaluate_recovery(rows_a[tr], rows_a[te], n_given=range(1, 11), trials=trials, seed=0)
     regions = [{"name": r.name, "triangles": int(len(r.triangles)), "components": int(len(r.explained)),
                 "explained": float(r.explained.sum()), "rank": int(r.basis.shape[0]),

@@ -415,14 +415,18 @@ def load_measurement_model(sex: str, source: str | Path = "ansur") -> Measuremen
 
 def build_ansur_models(data_dir: str | Path | None = None,
                        out_dir: str | Path | None = None) -> dict[str, Path]:
-    """Fit both sexes' models on all ANSUR II rows and save them; returns {sex: path}."""
-    from .ansur import ansur_path, read_ansur
+    """Fit both sexes' models on the ANSUR II training rows and save them; returns {sex: path}.
+
+    The held-out 10 % (:func:`.ansur.holdout_split`) is left out: it is the test set.
+    """
+    from .ansur import ansur_path, read_ansur_split
 
     out_dir = Path(out_dir) if out_dir is not None else ASSETS
     written = {}
     for sex in SEXES:
-        rows = read_ansur(sex, data_dir)
-        label = f"ANSUR II 2012 {sex}, all {rows.shape[0]} subjects ({ansur_path(sex, data_dir).name})"
+        rows = read_ansur_split(sex, "train", data_dir)
+        label = (f"ANSUR II 2012 {sex}, {rows.shape[0]} training subjects (held-out 10 % excluded; "
+                 f"{ansur_path(sex, data_dir).name})")
         written[sex] = MeasurementModel.fit(rows, label).save(out_dir / f"measurement_model_{sex}.npz")
     return written
 
@@ -458,14 +462,14 @@ def evaluate_recovery(train, test, n_given=(1, 2, 4, 6, 10), trials: int = 100,
 def recovery_report(data_dir: str | Path | None = None, n_given=(1, 2, 4, 6, 10),
                     trials: int = 100, seed: int = 0) -> str:
     """Markdown table of :func:`evaluate_recovery` on ANSUR II's held-out 10 % per sex."""
-    from .ansur import read_ansur, split_indices
+    from .ansur import holdout_split, read_ansur
 
     names = {"mean": "mean only", "algorithm2": "Algorithm 2", "linear": "linear regression",
              "gaussian": "conditional Gaussian"}
     lines = []
     for sex in SEXES:
         rows = read_ansur(sex, data_dir)
-        train, test = split_indices(rows.shape[0], seed=0, test_fraction=0.1)
+        train, test = holdout_split(sex)
         mae = evaluate_recovery(rows[train], rows[test], n_given, trials, seed)
         lines.append(f"**{sex}** (fit on {train.size} rows, tested on {test.size})\n")
         lines.append("| method | " + " | ".join(f"{k} given" for k in n_given) + " |")
@@ -540,7 +544,7 @@ def register_cli(subparsers) -> None:
 
     b = subparsers.add_parser(
         "measurement-models", help="rebuild assets/measurement_model_{female,male}.npz from ANSUR II",
-        description="Fit the ANSUR II measurement models on all survey rows and write them.")
+        description="Fit the ANSUR II measurement models on the survey's training rows (the seeded held-out 10 %% excluded) and write them.")
     b.add_argument("--data-dir", type=Path, default=None, help="folder of the ANSUR II CSVs")
     b.add_argument("--out-dir", type=Path, default=None, help="output folder (default: assets/)")
     b.set_defaults(func=_cmd_build)

@@ -126,3 +126,19 @@ def test_split_rejects_bad_arguments():
         split_indices(1)
     with pytest.raises(BodysizeError):
         split_indices(100, test_fraction=1.0)
+
+
+def test_holdout_split_is_fixed_and_never_in_the_measurement_models(surveys):
+    from bodysize_addon.ansur import ANSUR_ROWS, holdout_split
+    from bodysize_addon.recovery import load_measurement_model
+
+    for sex in ("female", "male"):
+        train, test = holdout_split(sex)
+        assert len(test) == round(0.1 * ANSUR_ROWS[sex]) and np.intersect1d(train, test).size == 0
+        np.testing.assert_array_equal(test, split_indices(ANSUR_ROWS[sex], seed=0)[1])
+        rows = surveys[sex].values
+        model = load_measurement_model(sex)
+        # the committed model is the training rows' statistics, not all rows'
+        assert model.n_samples == len(train)
+        np.testing.assert_allclose(model.mean, rows[train].mean(axis=0), atol=1e-9)
+        assert np.abs(model.mean - rows.mean(axis=0)).max() > 0.05

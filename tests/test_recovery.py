@@ -262,7 +262,7 @@ def test_committed_ansur_models_are_small_current_and_pickle_free(ansur, sex):
         assert int(npz["format_version"]) == recovery.FORMAT_VERSION
         assert tuple(npz["keys"]) == KEYS
     model = load_measurement_model(sex, "ansur")
-    rows = ansur[sex][0]
+    rows = ansur[sex][1]  # the training 90 %: the held-out people are the test set
     assert model.n_samples == len(rows)
     np.testing.assert_allclose(model.mean, rows.mean(axis=0), rtol=1e-12)
     np.testing.assert_allclose(model.cov, np.cov(rows, rowvar=False), rtol=1e-10)
