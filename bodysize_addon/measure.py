@@ -415,7 +415,12 @@ class _Measurer:
             return sec, self.pick_by_label(sec, mask)
 
         chest_z = 0.5 * (z[V["nipple.L"]] + z[V["nipple.R"]])
-        chest = level(chest_z, self.mask["chest"])
+        # The chest is cut on the whole body: near the armpit the torso part's section
+        # splits into a front and a back arc at arm-labelled skin, and one arc alone is
+        # no chest loop.  Arm-labelled crossings are then dropped (an arm touching the
+        # side never enters the tape).
+        sec = self.section(v, Z_AXIS, np.array([0.0, 0.0, chest_z]))
+        chest = sec, self.pick_by_label(sec, self.mask["chest"]) & self.mask["chest"][sec.edges].any(axis=1)
         waist = level(z[V["omphalion"]], self.mask["torso"])
         hip = level(z[buttock], self.mask["torso"])
         g["chest_girth"] = self.hull_gauge("chest_girth", *chest, Z_AXIS, rot)
