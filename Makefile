@@ -6,16 +6,21 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 PY := $(VENV)/bin/python
 ANNY := anny==0.6.2
-# Default training populations: 1,120 bodies per sex -> 1,008 train / 112 test.
+# Synthetic populations (`make population`-style, used by `evaluate` baselines): 1,120 bodies per sex.
 POP_N := 1120
 POP_SEED := 2017
+# Default training populations: the first FIT_N ANSUR II training people per sex
+# fitted with MakeHuman weights (committed in bodysize_build/data/fitted_*.npz,
+# rebuilt by `make fitted`) -> 90 % train / 10 % test inside `train`.
+FIT_N := 300
 MODELS := assets/models/female.npz assets/models/male.npz
 MODEL_SOURCES := $(addprefix bodysize_addon/,population.py measure.py landmarks.py encoding.py shape_model.py selection.py train.py regions.py) \
 	assets/regions.npz assets/landmarks.json assets/template.npz
 
-.PHONY: venv demo test model evaluate bench template clean wheels extension test45
+.PHONY: venv demo test model evaluate bench template clean wheels extension test45 fitted real-people sweep
 # keep the populations: evaluate and bench reuse them
-.SECONDARY: build/population_female.npz build/population_male.npz
+.SECONDARY: build/population_female.npz build/population_male.npz \
+	build/population_fitted_female.npz build/population_fitted_male.npz
 
 venv: $(VENV)/.installed
 
@@ -33,8 +38,27 @@ build/population_%.npz: $(VENV)/.installed bodysize_addon/population.py
 	@mkdir -p $(@D)
 	$(PY) -m bodysize_addon population --sex $* --n $(POP_N) --seed $(POP_SEED) --out $@
 
-assets/models/%.npz: build/population_%.npz $(MODEL_SOURCES)
+build/population_fitted_%.npz: $(VENV)/.installed bodysize_build/data/fitted_%.npz bodysize_build/fit_people.py
+	@mkdir -p $(@D)
+	$(PY) -m bodysize_build.real_people population --sex $* --n $(FIT_N) --out $@
+
+assets/models/%.npz: build/population_fitted_%.npz $(MODEL_SOURCES)
 	$(PY) -m bodysize_addon train --sex $* --population $< --out $@
+
+# Re-fit MakeHuman weights to every ANSUR II training person (minutes per sex;
+# the results are committed, so `make model` does not need this).
+fitted: venv
+	@mkdir -p build
+	$(PY) -m bodysize_build.fit_people --sex female --checkpoint build/fitted_female.partial.npz
+	$(PY) -m bodysize_build.fit_people --sex male --checkpoint build/fitted_male.partial.npz
+
+# Results on the held-out ANSUR II people (docs/results.md, real-people section).
+real-people: venv model
+	$(PY) -m bodysize_build.real_people evaluate --write-docs
+
+# Every ANSUR II person of both sexes: list any failure.
+sweep: venv model
+	$(PY) -m bodysize_build.real_people sweep
 
 demo: venv model
 	$(PY) scripts/demo.py

@@ -216,6 +216,11 @@ def write_markdown(results: list[dict], path: Path, command: str) -> None:
                 vals = [r["figure4"][data][f"{m}:{k}"] for k in range(1, 11)]
                 lines.append(f"| {data} | {m} | " + " | ".join(f"{v:.1f}" for v in vals) + " |")
         lines.append("")
+    # keep the real-people section (bodysize_build.real_people evaluate --write-docs)
+    old = path.read_text(encoding="utf-8") if path.is_file() else ""
+    begin, end = "<!-- real-people:begin -->", "<!-- real-people:end -->"
+    if begin in old and end in old:
+        lines += ["", old[old.index(begin):old.index(end) + len(end)]]
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 

@@ -1,0 +1,341 @@
+"""Real people: the population fitted to ANSUR II, and results on the held-out ANSUR II people (issue 9).
+
+Commands (``python -m bodysize_build.real_people COMMAND``):
+
+* ``population --sex S --n N --out build/population_fitted_S.npz``: the first
+  N fitted training people (:mod:`.fit_people`, committed in
+  ``bodysize_build/data/fitted_S.npz``) as a population file, same format as
+  ``python -m bodysize_addon population`` writes, for ``train --population``.
+* ``evaluate [--sex S] [--n N] [--model PATH] [--write-docs]``: on the
+  held-out ANSUR II people (:func:`bodysize_addon.ansur.holdout_split`), all
+  26 given: the shape model alone (no refinement) and refined -- mean/max
+  absolute error, share of bodies with every given value within 2 mm, worst
+  miss, failures, generate time; and bodies from 4 given (stature, chest,
+  waist, hip girth) against the people's true other 22, next to the
+  conditional Gaussian's prediction of them.  ``--write-docs`` replaces the
+  real-people section of ``docs/results.md``.
+* ``sweep [--refine]``: generate every ANSUR II person of both sexes (all 26
+  given) and list every failure (an exception) and every given value missed
+  by more than 5 mm.
+* ``report``: fit residuals per measurement and the fitted population's 26
+  means/SDs against ANSUR II (markdown for ``docs/population.md``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bodysize_addon.errors import BodysizeError
+from bodysize_addon.keys import INDEX, KEYS, SEXES, check_sex
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs"
+FOUR = ("stature", "chest_girth", "waist_girth", "hip_girth")
+BEGIN, END = "<!-- real-people:begin -->", "<!-- real-people:end -->"
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def build_population(sex: str, n: int | None, out, fits_path=None) -> Path:
+    """Write the first ``n`` fitted people of ``sex`` as a population npz; returns the path."""
+    from bodysize_addon.population import save_population
+
+    from .fit_people import default_path, fitted_population, load_fits
+
+    fits = load_fits(fits_path or default_path(sex))
+    if n and n > len(fits.params):
+        raise BodysizeError(f"only {len(fits.params)} fitted {sex} people in the file, {n} asked")
+    pop = fitted_population(fits, n, _say)
+    return save_population(pop, out)
+
+
+# --------------------------------------------------------------------------- held-out evaluation
+
+
+def evaluate_sex(sex: str, model=None, n: int | None = None, refine: bool = True, four: bool = True,
+                 progress=_say) -> dict:
+    """Numbers of the real-people section for one sex (see the module docstring)."""
+    from bodysize_addon.ansur import read_ansur_split
+    from bodysize_addon.generate import Generator
+
+    check_sex(sex)
+    rows = read_ansur_split(sex, "test")
+    if n:
+        rows = rows[:n]
+    gen = Generator(sex, model, measurement_model="ansur")
+    gen.generate(dict(zip(KEYS, rows[0])), refine=False)  # warm-up: decoder and refiner set-up
+    plain_err, ref_err, t_plain, t_ref, failures = [], [], [], [], []
+    four_body, four_gauss = [], []
+    others = [k for k in KEYS if k not in FOUR]
+    for i, row in enumerate(rows):
+        given = dict(zip(KEYS, row))
+        try:
+            t0 = time.perf_counter()
+            plain = gen.generate(given, refine=False)
+            t_plain.append(time.perf_counter() - t0)
+            plain_err.append([plain.measured[k] - given[k] for k in KEYS])
+            if refine:
+                body = gen.generate(given, refine=True)
+                t_ref.append(body.timings["total"])
+                ref_err.append([body.measured[k] - given[k] for k in KEYS])
+            if four:
+                b4 = gen.generate({k: given[k] for k in FOUR}, refine=refine)
+                four_body.append([b4.measured[k] - given[k] for k in others])
+                four_gauss.append([b4.targets[k] - given[k] for k in others])
+        except Exception as exc:  # noqa: BLE001 - every failure is a result to list
+            failures.append({"sex": sex, "test_index": i, "error": f"{type(exc).__name__}: {exc}"})
+        if (i + 1) % 20 == 0:
+            progress(f"{sex}: {i + 1}/{len(rows)} held-out people")
+    out = {"sex": sex, "n": int(len(rows)), "failures": failures,
+           "model": str(getattr(gen.shape, "meta", {}).get("population", "")),
+           "measurement_model": gen.measurements.label}
+    P = np.abs(np.array(plain_err))
+    out["plain"] = {"mean": float(P.mean()), "max": float(P.max()),
+                    "max_key": KEYS[int(np.argmax(P.max(axis=0)))],
+                    "per_key_mean": dict(zip(KEYS, P.mean(axis=0).round(3).tolist())),
+                    "per_key_max": dict(zip(KEYS, P.max(axis=0).round(3).tolist())),
+                    "ms_median": 1000 * float(np.median(t_plain))}
+    if refine:
+        R = np.abs(np.array(ref_err))
+        worst = R.max(axis=1)
+        miss_keys = {k: int(c) for k, c in zip(KEYS, (R > 2.0).sum(axis=0)) if c}
+        out["refined"] = {"mean": float(R.mean()), "max": float(R.max()),
+                          "max_key": KEYS[int(np.argmax(R.max(axis=0)))],
+                          "within_2mm": float((worst <= 2.0).mean()), "over_5mm": int((worst > 5.0).sum()),
+                          "miss_keys": miss_keys, "ms_median": 1000 * float(np.median(t_ref))}
+    if four:
+        B, G = np.abs(np.array(four_body)), np.abs(np.array(four_gauss))
+        out["four"] = {"body_mean": float(B.mean()), "gauss_mean": float(G.mean()), "ratio": float(B.mean() / G.mean()),
+                       "per_key_body": dict(zip(others, B.mean(axis=0).round(2).tolist())),
+                       "per_key_gauss": dict(zip(others, G.mean(axis=0).round(2).tolist()))}
+    return out
+
+
+def markdown(results: list[dict], command: str) -> str:
+    """The real-people section of docs/results.md."""
+    lines = [BEGIN, "## Real people: the held-out ANSUR II people", "",
+             f"Produced by `{command}` ({time.strftime('%Y-%m-%d')}). The test set is the seeded 10 % of ANSUR II"
+             " per sex (`bodysize_addon.ansur.holdout_split`, seed 0), never used for training, for fitting the"
+             " population (`bodysize_build/fit_people.py`) or for the measurement models. Bodies are made by"
+             " `Generator.generate` with the default shape model and the ANSUR measurement model.", "",
+             "| held-out ANSUR II people | female | male | target |", "|---|---:|---:|---|"]
+    by = {r["sex"]: r for r in results}
+
+    def cell(sex, f):
+        r = by.get(sex)
+        try:
+            return f(r) if r else "—"
+        except KeyError:
+            return "—"
+
+    def row(label, f, target):
+        lines.append(f"| {label} | {cell('female', f)} | {cell('male', f)} | {target} |")
+
+    row("people", lambda r: str(r["n"]), "")
+    row("failures (an exception)", lambda r: str(len(r["failures"])), "0")
+    row("all 26 given, no refinement: mean abs error (mm)", lambda r: f"{r['plain']['mean']:.2f}", "≤ 3.0")
+    row("all 26 given, no refinement: max (mm, key)",
+        lambda r: f"{r['plain']['max']:.1f} ({r['plain']['max_key']})", "")
+    row("all 26 given, refined: bodies with every value within 2 mm",
+        lambda r: f"{100 * r['refined']['within_2mm']:.1f} %", "≥ 99 %")
+    row("all 26 given, refined: worst miss (mm, key)",
+        lambda r: f"{r['refined']['max']:.1f} ({r['refined']['max_key']})", "≤ 5")
+    row("all 26 given, refined: bodies missing a value by > 5 mm", lambda r: str(r["refined"]["over_5mm"]), "")
+    row("all 26 given, refined: mean abs error (mm)", lambda r: f"{r['refined']['mean']:.2f}", "")
+    row("generate, no refinement: median (ms)", lambda r: f"{r['plain']['ms_median']:.0f}", "≤ 60")
+    row("generate, refined: median (ms)", lambda r: f"{r['refined']['ms_median']:.0f}", "≤ 300")
+    row("4 given (stature, chest, waist, hip): other 22, body mean abs error (mm)",
+        lambda r: f"{r['four']['body_mean']:.2f}", "")
+    row("4 given: other 22, conditional Gaussian's prediction (mm)", lambda r: f"{r['four']['gauss_mean']:.2f}", "")
+    row("4 given: body / Gaussian", lambda r: f"{r['four']['ratio']:.3f}", "≤ 1.05")
+    lines.append("")
+    for r in results:
+        if r.get("refined", {}).get("miss_keys"):
+            keys = ", ".join(f"{k} {c}" for k, c in sorted(r["refined"]["miss_keys"].items(), key=lambda x: -x[1]))
+            lines.append(f"{r['sex']}: keys missed by > 2 mm after refinement (bodies): {keys}.")
+        for f in r["failures"][:10]:
+            lines.append(f"{r['sex']} failure: held-out #{f['test_index']}: {f['error']}")
+    lines += ["", "Per-measurement mean / max absolute error of the shape model alone (all 26 given, mm):", "",
+              "| key | female mean | female max | male mean | male max |", "|---|---:|---:|---:|---:|"]
+    for k in KEYS:
+        vals = []
+        for sex in SEXES:
+            r = by.get(sex)
+            vals += ([f"{r['plain']['per_key_mean'][k]:.2f}", f"{r['plain']['per_key_max'][k]:.1f}"] if r
+                     else ["—", "—"])
+        lines.append(f"| {k} | " + " | ".join(vals) + " |")
+    lines += ["", END]
+    return "\n".join(lines)
+
+
+def write_docs(section: str, path: Path = DOCS / "results.md") -> None:
+    """Replace (or append) the real-people section of ``path``."""
+    text = path.read_text(encoding="utf-8") if path.is_file() else ""
+    if BEGIN in text and END in text:
+        a, b = text.index(BEGIN), text.index(END) + len(END)
+        text = text[:a] + section + text[b:]
+    else:
+        text = text.rstrip("\n") + "\n\n" + section + "\n"
+    path.write_text(text, encoding="utf-8")
+
+
+# --------------------------------------------------------------------------- sweep
+
+
+def sweep(refine: bool = False, limit: int | None = None, progress=_say) -> list[dict]:
+    """Generate every ANSUR II person (all 26 given); [{sex, row, error}] of failures and > 5 mm misses."""
+    from bodysize_addon.ansur import read_ansur
+    from bodysize_addon.generate import Generator
+
+    out = []
+    for sex in SEXES:
+        rows = read_ansur(sex)[:limit]
+        gen = Generator(sex)
+        t0 = time.perf_counter()
+        for i, row in enumerate(rows):
+            given = dict(zip(KEYS, row))
+            try:
+                body = gen.generate(given, refine=refine)
+                if refine:
+                    miss = {k: body.measured[k] - given[k] for k in KEYS if abs(body.measured[k] - given[k]) > 5.0}
+                    if miss:
+                        out.append({"sex": sex, "row": i, "error": "missed " + ", ".join(
+                            f"{k} by {v:+.1f} mm" for k, v in miss.items())})
+            except Exception as exc:  # noqa: BLE001 - listing failures is the point
+                out.append({"sex": sex, "row": i, "error": f"{type(exc).__name__}: {exc}"})
+            if (i + 1) % 200 == 0:
+                progress(f"{sex}: {i + 1}/{len(rows)} ({(i + 1) / (time.perf_counter() - t0):.1f}/s), "
+                         f"{len(out)} problems so far")
+    return out
+
+
+# --------------------------------------------------------------------------- population report
+
+
+def population_report(n: int | None = None, measure_n: int = 300) -> str:
+    """Markdown: fit residuals per measurement and the fitted population's 26 means/SDs vs ANSUR II."""
+    from bodysize_addon.ansur import read_ansur, read_ansur_split
+    from bodysize_addon.train import measure_all
+
+    from .fit_people import BodyModel, default_path, load_fits
+
+    model = BodyModel()
+    lines = []
+    for sex in SEXES:
+        fits = load_fits(default_path(sex))
+        k = min(measure_n, len(fits.params))
+        P = fits.params[:k].astype(np.float64)
+        verts, _ = model.bodies(P)
+        M = measure_all(verts)
+        truth = read_ansur(sex)[fits.ansur_rows[:k]]
+        R = M - truth
+        A = read_ansur_split(sex, "train")
+        lines += [f"#### {sex}: fit residuals and fitted population (first {k} of {len(fits.params)} fitted people;"
+                  f" ANSUR II training n = {len(A)})", "",
+                  "| measurement | residual mean | mean abs | max abs | fitted mean ± SD | ANSUR II mean ± SD |"
+                  " Δ mean / SD | SD ratio |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
+        for j, key in enumerate(KEYS):
+            d = (M[:, j].mean() - A[:, j].mean()) / A[:, j].std(ddof=1)
+            ratio = M[:, j].std(ddof=1) / A[:, j].std(ddof=1)
+            lines.append(f"| {key} | {R[:, j].mean():+.2f} | {np.abs(R[:, j]).mean():.2f} | {np.abs(R[:, j]).max():.1f}"
+                         f" | {M[:, j].mean():.0f} ± {M[:, j].std(ddof=1):.0f} | {A[:, j].mean():.0f} ±"
+                         f" {A[:, j].std(ddof=1):.0f} | {d:+.2f} | {ratio:.2f} |")
+        lines += ["", f"All keys: mean abs residual {np.abs(R).mean():.2f} mm; people with every residual ≤ 5 mm:"
+                  f" {100 * (np.abs(R).max(axis=1) <= 5).mean():.0f} %; median fit time"
+                  f" {np.median(fits.stats[:, 2]):.2f} s per person"
+                  f" ({np.mean(fits.stats[:, 1]):.2f} gauge locations on average).", ""]
+        lines += [f"Relations between measurements ({sex}): ANSUR II training people vs the fitted bodies", "",
+                  "| relation | ANSUR II mean ± SD | ANSUR II 1 % … 99 % | fitted mean ± SD | fitted min … max |",
+                  "|---|---:|---:|---:|---:|"]
+        for name, f in RELATIONS.items():
+            a, m = f(A), f(M)
+            lines.append(f"| {name} | {a.mean():.3f} ± {a.std():.3f} | {np.percentile(a, 1):.3f} …"
+                         f" {np.percentile(a, 99):.3f} | {m.mean():.3f} ± {m.std():.3f} | {m.min():.3f} … {m.max():.3f} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _col(key):
+    return lambda X: X[:, INDEX[key]]
+
+
+# Relations real measurement sets imply (docs/measurements.md, "Definitions against ANSUR II").
+RELATIONS = {
+    "waist_back_length / (cervicale_height − waist_height)":
+        lambda X: _col("waist_back_length")(X) / (_col("cervicale_height")(X) - _col("waist_height")(X)),
+    "buttock_height − crotch_height (mm)": lambda X: _col("buttock_height")(X) - _col("crotch_height")(X),
+    "cervicale_height − acromion_height (mm)": lambda X: _col("cervicale_height")(X) - _col("acromion_height")(X),
+    "acromion_height − chest_height (mm)": lambda X: _col("acromion_height")(X) - _col("chest_height")(X),
+    "chest_height − waist_height (mm)": lambda X: _col("chest_height")(X) - _col("waist_height")(X),
+    "chest_breadth / chest_girth": lambda X: _col("chest_breadth")(X) / _col("chest_girth")(X),
+    "waist_breadth / waist_girth": lambda X: _col("waist_breadth")(X) / _col("waist_girth")(X),
+    "hip_breadth / hip_girth": lambda X: _col("hip_breadth")(X) / _col("hip_girth")(X),
+    "neck_base_girth / head_girth": lambda X: _col("neck_base_girth")(X) / _col("head_girth")(X),
+    "shoulder_breadth / stature": lambda X: _col("shoulder_breadth")(X) / _col("stature")(X),
+}
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bodysize_build.real_people", description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("population", help="fitted people -> population npz for `train --population`")
+    p.add_argument("--sex", required=True, choices=SEXES)
+    p.add_argument("--n", type=int, default=0, help="first N fitted people (default all)")
+    p.add_argument("--fits", help="fitted-people npz (default bodysize_build/data/fitted_{sex}.npz)")
+    p.add_argument("--out", required=True)
+    e = sub.add_parser("evaluate", help="results on the held-out ANSUR II people")
+    e.add_argument("--sex", action="append", choices=SEXES)
+    e.add_argument("--n", type=int, default=0, help="only the first N held-out people per sex")
+    e.add_argument("--model", help="shape model npz (default assets/models/{sex}.npz; with both sexes use {sex})")
+    e.add_argument("--no-refine", action="store_true")
+    e.add_argument("--write-docs", action="store_true", help="replace the real-people section of docs/results.md")
+    e.add_argument("--json", help="also write the numbers to this file")
+    s = sub.add_parser("sweep", help="generate every ANSUR II person and list failures")
+    s.add_argument("--refine", action="store_true", help="also refine (and list misses > 5 mm)")
+    s.add_argument("--limit", type=int, default=None, help="first N people per sex")
+    r = sub.add_parser("report", help="fit residuals and fitted population vs ANSUR II (markdown)")
+    r.add_argument("--measure-n", type=int, default=300)
+    args = ap.parse_args(argv)
+    try:
+        if args.cmd == "population":
+            path = build_population(args.sex, args.n or None, args.out, args.fits)
+            _say(f"wrote {path}")
+        elif args.cmd == "evaluate":
+            results = []
+            for sex in args.sex or SEXES:
+                model = args.model.format(sex=sex) if args.model else None
+                results.append(evaluate_sex(sex, model, args.n or None, refine=not args.no_refine))
+            cmd = "python -m bodysize_build.real_people evaluate" + (f" --n {args.n}" if args.n else "")
+            section = markdown(results, cmd)
+            print(section)
+            if args.json:
+                Path(args.json).write_text(json.dumps(results, indent=1), encoding="utf-8")
+            if args.write_docs:
+                write_docs(section)
+        elif args.cmd == "sweep":
+            problems = sweep(args.refine, args.limit)
+            for p_ in problems:
+                print(f"{p_['sex']} row {p_['row']}: {p_['error']}")
+            _say(f"{len(problems)} problems")
+            return 1 if any("missed" not in p_["error"] for p_ in problems) else 0
+        elif args.cmd == "report":
+            print(population_report(measure_n=args.measure_n))
+    except BodysizeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,69 @@
+"""Real people (issue 9): fitting MakeHuman weights to measurements, the committed fits, the held-out split."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bodysize_addon.keys import KEYS
+
+
+@pytest.fixture(scope="module")
+def body_model():
+    from bodysize_build.fit_people import BodyModel
+
+    return BodyModel()
+
+
+def test_fitting_reaches_a_makehuman_body_within_a_few_mm(body_model):
+    """A body MakeHuman can make (prior mean moved by about 1 SD) is found again from the prior mean."""
+    from bodysize_addon.measure import measure
+    from bodysize_build.fit_people import PARAM_NAMES, fit_person, prior
+
+    mu, sd, lo, hi, free = prior("female")
+    p = mu.copy()
+    moves = {"weight": 0.2, "muscle": -0.15, "measure-waist-circ": 0.3, "measure-upperarm-length": -0.2,
+             "hip-scale-horiz": 0.2, "measure-neck-circ": 0.15}
+    for name, dv in moves.items():
+        p[PARAM_NAMES.index(name)] += dv
+    m = measure(body_model.vertices(p))
+    target = np.array([m[k] for k in KEYS])
+    fit, _ = fit_person(body_model, "female", target, outer=3)
+    err = np.abs(fit.residual)
+    # the prior pulls a little towards the mean, and a few definitions switch landmarks: a few mm at most
+    assert err.mean() < 1.0, dict(zip(KEYS, err.round(1)))
+    assert err.max() < 4.0, dict(zip(KEYS, err.round(1)))
+    # the fit stays inside MakeHuman's slider ranges
+    assert np.all(fit.params >= lo - 1e-9) and np.all(fit.params <= hi + 1e-9)
+
+
+@pytest.mark.parametrize("sex", ["female", "male"])
+def test_committed_fits_never_contain_held_out_people(sex):
+    from bodysize_addon.ansur import ANSUR_ROWS, holdout_split
+    from bodysize_build.fit_people import PARAM_NAMES, default_path, fitting_order, load_fits, prior
+
+    fits = load_fits(default_path(sex))
+    train, test = holdout_split(sex)
+    assert len(fits.params) >= 200
+    assert np.intersect1d(fits.ansur_rows, test).size == 0
+    assert np.isin(fits.ansur_rows, train).all() and len(np.unique(fits.ansur_rows)) == len(fits.ansur_rows)
+    assert fits.ansur_rows.max() < ANSUR_ROWS[sex]
+    # the file is a prefix of the seeded fitting order: any first n people are a random sample
+    np.testing.assert_array_equal(fits.ansur_rows, fitting_order(sex)[: len(fits.ansur_rows)])
+    _, _, lo, hi, _ = prior(sex)
+    assert fits.params.shape == (len(fits.ansur_rows), len(PARAM_NAMES))
+    assert np.all(fits.params >= lo - 1e-6) and np.all(fits.params <= hi + 1e-6)
+
+
+def test_fitted_population_trains_like_a_synthetic_one(tmp_path):
+    from bodysize_addon.population import load_population
+    from bodysize_build.fit_people import default_path, load_fits
+    from bodysize_build.real_people import build_population
+
+    path = build_population("male", 3, tmp_path / "pop.npz")
+    pop = load_population(path)
+    assert pop.vertices.shape == (3, 13380, 3) and pop.sex == "male"
+    assert np.allclose(pop.vertices[:, :, 2].min(axis=1), 0.0, atol=1e-6)
+    # ANSUR II men, 1.5-2.1 m tall
+    assert np.all((pop.statures > 1450) & (pop.statures < 2150))
+    np.testing.assert_allclose(pop.params, load_fits(default_path("male")).params[:3], atol=1e-6)
