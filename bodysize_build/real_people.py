@@ -61,8 +61,13 @@ def build_population(sex: str, n: int | None, out, fits_path=None) -> Path:
 
 
 def evaluate_sex(sex: str, model=None, n: int | None = None, refine: bool = True, four: bool = True,
-                 progress=_say) -> dict:
-    """Numbers of the real-people section for one sex (see the module docstring)."""
+                 n_refine: int | None = None, progress=_say) -> dict:
+    """Numbers of the real-people section for one sex (see the module docstring).
+
+    ``n``: only the first n held-out people; ``n_refine``: refine (and make
+    the 4-given bodies) only for the first n_refine of them (refinement is
+    the slow part).
+    """
     from bodysize_addon.ansur import read_ansur_split
     from bodysize_addon.generate import Generator
 
@@ -82,11 +87,12 @@ def evaluate_sex(sex: str, model=None, n: int | None = None, refine: bool = True
             plain = gen.generate(given, refine=False)
             t_plain.append(time.perf_counter() - t0)
             plain_err.append([plain.measured[k] - given[k] for k in KEYS])
-            if refine:
+            slow = n_refine is None or i < n_refine
+            if refine and slow:
                 body = gen.generate(given, refine=True)
                 t_ref.append(body.timings["total"])
                 ref_err.append([body.measured[k] - given[k] for k in KEYS])
-            if four:
+            if four and slow:
                 b4 = gen.generate({k: given[k] for k in FOUR}, refine=refine)
                 four_body.append([b4.measured[k] - given[k] for k in others])
                 four_gauss.append([b4.targets[k] - given[k] for k in others])
@@ -94,7 +100,8 @@ def evaluate_sex(sex: str, model=None, n: int | None = None, refine: bool = True
             failures.append({"sex": sex, "test_index": i, "error": f"{type(exc).__name__}: {exc}"})
         if (i + 1) % 20 == 0:
             progress(f"{sex}: {i + 1}/{len(rows)} held-out people")
-    out = {"sex": sex, "n": int(len(rows)), "failures": failures,
+    out = {"sex": sex, "n": int(len(rows)), "n_refined": int(len(ref_err)), "n_four": int(len(four_body)),
+           "failures": failures,
            "model": str(getattr(gen.shape, "meta", {}).get("population", "")),
            "measurement_model": gen.measurements.label}
     P = np.abs(np.array(plain_err))
@@ -103,7 +110,7 @@ def evaluate_sex(sex: str, model=None, n: int | None = None, refine: bool = True
                     "per_key_mean": dict(zip(KEYS, P.mean(axis=0).round(3).tolist())),
                     "per_key_max": dict(zip(KEYS, P.max(axis=0).round(3).tolist())),
                     "ms_median": 1000 * float(np.median(t_plain))}
-    if refine:
+    if ref_err:
         R = np.abs(np.array(ref_err))
         worst = R.max(axis=1)
         miss_keys = {k: int(c) for k, c in zip(KEYS, (R > 2.0).sum(axis=0)) if c}
@@ -111,7 +118,7 @@ def evaluate_sex(sex: str, model=None, n: int | None = None, refine: bool = True
                           "max_key": KEYS[int(np.argmax(R.max(axis=0)))],
                           "within_2mm": float((worst <= 2.0).mean()), "over_5mm": int((worst > 5.0).sum()),
                           "miss_keys": miss_keys, "ms_median": 1000 * float(np.median(t_ref))}
-    if four:
+    if four_body:
         B, G = np.abs(np.array(four_body)), np.abs(np.array(four_gauss))
         out["four"] = {"body_mean": float(B.mean()), "gauss_mean": float(G.mean()), "ratio": float(B.mean() / G.mean()),
                        "per_key_body": dict(zip(others, B.mean(axis=0).round(2).tolist())),
@@ -119,8 +126,9 @@ def evaluate_sex(sex: str, model=None, n: int | None = None, refine: bool = True
     return out
 
 
-def markdown(results: list[dict], command: str) -> str:
-    """The real-people section of docs/results.md."""
+def markdown(results: list[dict], command: str, baseline: list[dict] | None = None,
+             baseline_command: str = "") -> str:
+    """The real-people section of docs/results.md (``baseline``: the same numbers for an older model)."""
     lines = [BEGIN, "## Real people: the held-out ANSUR II people", "",
              f"Produced by `{command}` ({time.strftime('%Y-%m-%d')}). The test set is the seeded 10 % of ANSUR II"
              " per sex (`bodysize_addon.ansur.holdout_split`, seed 0), never used for training, for fitting the"
@@ -139,7 +147,8 @@ def markdown(results: list[dict], command: str) -> str:
     def row(label, f, target):
         lines.append(f"| {label} | {cell('female', f)} | {cell('male', f)} | {target} |")
 
-    row("people", lambda r: str(r["n"]), "")
+    row("people (all 26 given, no refinement)", lambda r: str(r["n"]), "")
+    row("people refined / with 4 given", lambda r: f"{r['n_refined']} / {r['n_four']}", "")
     row("failures (an exception)", lambda r: str(len(r["failures"])), "0")
     row("all 26 given, no refinement: mean abs error (mm)", lambda r: f"{r['plain']['mean']:.2f}", "≤ 3.0")
     row("all 26 given, no refinement: max (mm, key)",
@@ -157,6 +166,14 @@ def markdown(results: list[dict], command: str) -> str:
     row("4 given: other 22, conditional Gaussian's prediction (mm)", lambda r: f"{r['four']['gauss_mean']:.2f}", "")
     row("4 given: body / Gaussian", lambda r: f"{r['four']['ratio']:.3f}", "≤ 1.05")
     lines.append("")
+    if baseline:
+        base = {r["sex"]: r for r in baseline}
+        f_, m_ = (base.get(s_) for s_ in SEXES)
+        lines += [f"Before (the shape models trained on 1,008 synthetic bodies per sex, `make model` before issue 9),"
+                  f" same first held-out people, no refinement: mean abs error "
+                  f"{f_['plain']['mean']:.2f} mm (F, n = {f_['n']}) / {m_['plain']['mean']:.2f} mm (M, n = {m_['n']}),"
+                  f" max {f_['plain']['max']:.0f} / {m_['plain']['max']:.0f} mm; measured with today's definitions"
+                  f" (`{baseline_command}`).", ""]
     for r in results:
         if r.get("refined", {}).get("miss_keys"):
             keys = ", ".join(f"{k} {c}" for k, c in sorted(r["refined"]["miss_keys"].items(), key=lambda x: -x[1]))
@@ -299,11 +316,19 @@ def main(argv=None) -> int:
     e.add_argument("--n", type=int, default=0, help="only the first N held-out people per sex")
     e.add_argument("--model", help="shape model npz (default assets/models/{sex}.npz; with both sexes use {sex})")
     e.add_argument("--no-refine", action="store_true")
+    e.add_argument("--no-four", action="store_true", help="skip the 4-given bodies")
+    e.add_argument("--n-refine", type=int, default=None, help="refine / make 4-given bodies for the first N only")
     e.add_argument("--write-docs", action="store_true", help="replace the real-people section of docs/results.md")
     e.add_argument("--json", help="also write the numbers to this file")
     s = sub.add_parser("sweep", help="generate every ANSUR II person and list failures")
     s.add_argument("--refine", action="store_true", help="also refine (and list misses > 5 mm)")
     s.add_argument("--limit", type=int, default=None, help="first N people per sex")
+    j = sub.add_parser("render", help="real-people section from evaluate --json files (one per sex)")
+    j.add_argument("json_files", nargs="+")
+    j.add_argument("--command", required=True, help="the evaluate command line to name in the docs")
+    j.add_argument("--write-docs", action="store_true")
+    j.add_argument("--baseline-json", nargs="*", help="evaluate --json files of an older model, for comparison")
+    j.add_argument("--baseline-command", default="")
     r = sub.add_parser("report", help="fit residuals and fitted population vs ANSUR II (markdown)")
     r.add_argument("--measure-n", type=int, default=300)
     args = ap.parse_args(argv)
@@ -315,12 +340,23 @@ def main(argv=None) -> int:
             results = []
             for sex in args.sex or SEXES:
                 model = args.model.format(sex=sex) if args.model else None
-                results.append(evaluate_sex(sex, model, args.n or None, refine=not args.no_refine))
-            cmd = "python -m bodysize_build.real_people evaluate" + (f" --n {args.n}" if args.n else "")
+                results.append(evaluate_sex(sex, model, args.n or None, refine=not args.no_refine,
+                                            four=not args.no_four, n_refine=args.n_refine))
+            cmd = "python -m bodysize_build.real_people evaluate" + (f" --n {args.n}" if args.n else "") + (
+                f" --n-refine {args.n_refine}" if args.n_refine is not None else "")
             section = markdown(results, cmd)
             print(section)
             if args.json:
                 Path(args.json).write_text(json.dumps(results, indent=1), encoding="utf-8")
+            if args.write_docs:
+                write_docs(section)
+        elif args.cmd == "render":
+            results = [r_ for f in args.json_files for r_ in json.loads(Path(f).read_text(encoding="utf-8"))]
+            baseline = None
+            if args.baseline_json:
+                baseline = [r_ for f in args.baseline_json for r_ in json.loads(Path(f).read_text(encoding="utf-8"))]
+            section = markdown(results, args.command, baseline, args.baseline_command)
+            print(section)
             if args.write_docs:
                 write_docs(section)
         elif args.cmd == "sweep":
