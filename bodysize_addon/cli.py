@@ -255,7 +255,8 @@ def _add_recovery(sub) -> None:
     b = sub.add_parser(
         "measurement-models",
         help="rebuild assets/measurement_model_{female,male}.npz from ANSUR II",
-        description="Fit the ANSUR II measurement models on all survey rows and write them.",
+        description="Fit the ANSUR II measurement models on the survey's training rows (the seeded held-out "
+        "10 %% excluded) and write them.",
     )
     b.add_argument("--data-dir", type=Path, default=None, help="folder of the ANSUR II CSVs")
     b.add_argument("--out-dir", type=Path, default=None, help="output folder (default: assets/)")

@@ -156,10 +156,10 @@ def evaluate_sex(sex: str, quick: bool, progress) -> dict:
     trials = 20 if quick else 100
     M_train = M_base if quick else measure_all(pop.vertices[train_idx])
     fig_pop = evaluate_recovery(M_train, M_test, n_given=range(1, 11), trials=trials, seed=0)
-    from bodysize_addon.ansur import read_ansur
+    from bodysize_addon.ansur import holdout_split, read_ansur
 
     rows_a = read_ansur(sex)
-    tr, te = split_indices(len(rows_a), seed=0, test_fraction=0.1)
+    tr, te = holdout_split(sex)
     fig_ansur = evaluate_recovery(rows_a[tr], rows_a[te], n_given=range(1, 11), trials=trials, seed=0)
     regions = [
         {
@@ -269,6 +269,11 @@ def write_markdown(results: list[dict], path: Path, command: str) -> None:
                 vals = [r["figure4"][data][f"{m}:{k}"] for k in range(1, 11)]
                 lines.append(f"| {data} | {m} | " + " | ".join(f"{v:.1f}" for v in vals) + " |")
         lines.append("")
+    # keep the real-people section (bodysize_build.real_people evaluate --write-docs)
+    old = path.read_text(encoding="utf-8") if path.is_file() else ""
+    begin, end = "<!-- real-people:begin -->", "<!-- real-people:end -->"
+    if begin in old and end in old:
+        lines += ["", old[old.index(begin) : old.index(end) + len(end)]]
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 

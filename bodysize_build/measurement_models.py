@@ -1,27 +1,33 @@
 """Fit the ANSUR II measurement models ``assets/measurement_model_{female,male}.npz``.
 
 ``python -m bodysize_addon measurement-models [--data-dir D] [--out-dir D]``:
-the mean and covariance of the 26 measurements over all survey rows of each
-sex (:class:`bodysize_addon.recovery.MeasurementModel`).
+the mean and covariance of the 26 measurements over the training rows (the seeded held-out 10 %
+excluded) of each sex (:class:`bodysize_addon.recovery.MeasurementModel`).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from bodysize_addon.ansur import ansur_path, read_ansur
+from bodysize_addon.ansur import ansur_path, read_ansur_split
 from bodysize_addon.assets import ASSETS
 from bodysize_addon.keys import SEXES
 from bodysize_addon.recovery import MeasurementModel
 
 
 def build_ansur_models(data_dir: str | Path | None = None, out_dir: str | Path | None = None) -> dict[str, Path]:
-    """Fit both sexes' models on all ANSUR II rows and save them; returns {sex: path}."""
+    """Fit both sexes' models on the ANSUR II training rows and save them; returns {sex: path}.
+
+    The held-out 10 % (:func:`bodysize_addon.ansur.holdout_split`) is left out: it is the test set.
+    """
     out_dir = Path(out_dir) if out_dir is not None else ASSETS
     written = {}
     for sex in SEXES:
-        rows = read_ansur(sex, data_dir)
-        label = f"ANSUR II 2012 {sex}, all {rows.shape[0]} subjects ({ansur_path(sex, data_dir).name})"
+        rows = read_ansur_split(sex, "train", data_dir)
+        label = (
+            f"ANSUR II 2012 {sex}, {rows.shape[0]} training subjects (held-out 10 % excluded; "
+            f"{ansur_path(sex, data_dir).name})"
+        )
         written[sex] = MeasurementModel.fit(rows, label).save(out_dir / f"measurement_model_{sex}.npz")
     return written
 

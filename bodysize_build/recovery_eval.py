@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bodysize_addon.ansur import read_ansur, split_indices
+from bodysize_addon.ansur import holdout_split, read_ansur
 from bodysize_addon.keys import KEYS, SEXES
 from bodysize_addon.recovery import METHODS, N_KEYS, MeasurementModel
 
@@ -58,7 +58,7 @@ def recovery_report(
     lines = []
     for sex in SEXES:
         rows = read_ansur(sex, data_dir)
-        train, test = split_indices(rows.shape[0], seed=0, test_fraction=0.1)
+        train, test = holdout_split(sex)
         mae = evaluate_recovery(rows[train], rows[test], n_given, trials, seed)
         lines.append(f"**{sex}** (fit on {train.size} rows, tested on {test.size})\n")
         lines.append("| method | " + " | ".join(f"{k} given" for k in n_given) + " |")
