@@ -6,22 +6,25 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 PY := $(VENV)/bin/python
 ANNY := anny==0.6.2
-# Synthetic populations (MakeHuman macro + local targets; `evaluate`'s synthetic test bodies): 1,120 per sex.
+# Default training populations: 1,120 synthetic bodies per sex (MakeHuman macro + local
+# targets) -> 1,008 train / 112 test.
 POP_N := 1120
 POP_SEED := 2017
-# Default training populations: the first FIT_N ANSUR II training people per sex fitted with
-# MakeHuman weights (committed in bodysize_build/data/fitted_*.npz, rebuilt by `make fitted`)
-# -> 90 % train / 10 % test inside `train`.
+# The population fitted to ANSUR II people (issue 9): the first FIT_N training people per sex
+# fitted with MakeHuman weights (committed in bodysize_build/data/fitted_*.npz, rebuilt by
+# `make fitted`).  `make model-fitted` trains on it into build/models_fitted/; it is not the
+# default yet: trained on it alone, extreme valid inputs extrapolate worse than on the
+# synthetic population (docs/results.md, real-people section).
 FIT_N := 300
 MODELS := assets/models/female.npz assets/models/male.npz
 # What a default model depends on: the population synthesis (build tools) and the run-time
 # code that measures, encodes and fits it.
-MODEL_SOURCES := bodysize_build/population.py bodysize_build/fit_people.py bodysize_build/real_people.py \
+MODEL_SOURCES := bodysize_build/population.py \
 	$(addprefix bodysize_addon/,measure.py definitions.py geometry.py gauges.py landmarks.py encoding.py \
 	  shape_model.py selection.py training.py regions.py) \
 	assets/regions.npz assets/landmarks.json assets/template.npz
 
-.PHONY: venv demo lint test fuzz model evaluate bench template clean wheels extension test45 fitted real-people sweep
+.PHONY: venv demo lint test fuzz model model-fitted evaluate bench template clean wheels extension test45 fitted real-people sweep
 # keep the populations: evaluate and bench reuse them
 .SECONDARY: build/population_female.npz build/population_male.npz \
 	build/population_fitted_female.npz build/population_fitted_male.npz
@@ -46,7 +49,13 @@ build/population_fitted_%.npz: $(VENV)/.installed bodysize_build/data/fitted_%.n
 	@mkdir -p $(@D)
 	$(PY) -m bodysize_build.real_people population --sex $* --n $(FIT_N) --out $@
 
-assets/models/%.npz: build/population_fitted_%.npz $(MODEL_SOURCES)
+assets/models/%.npz: build/population_%.npz $(MODEL_SOURCES)
+	$(PY) -m bodysize_addon train --sex $* --population $< --out $@
+
+model-fitted: build/models_fitted/female.npz build/models_fitted/male.npz
+
+build/models_fitted/%.npz: build/population_fitted_%.npz $(MODEL_SOURCES) bodysize_build/fit_people.py
+	@mkdir -p $(@D)
 	$(PY) -m bodysize_addon train --sex $* --population $< --out $@
 
 # Re-fit MakeHuman weights to every ANSUR II training person (minutes per sex;
