@@ -8,6 +8,12 @@ Per measurement key ``k`` the settings hold:
   is the prediction from the locked ones;
 - ``k_sd``: the prediction's standard deviation (metres; 0 for locked keys).
 
+Body weight (``weight``, with ``weight_lock`` / ``weight_sd``) works the same
+way as a ``FloatProperty(unit="MASS")`` in kilograms (Blender's
+mass unit), shown in the scene's mass unit (Scene > Units > Mass: kg, lb...).
+:func:`to_core` / :func:`from_core` convert a panel value to the core's unit
+(mm, weight kg) and back.
+
 Predictions are recomputed in the update callbacks of a value, a lock or the
 sex (never in ``draw()``).  Typing into an unlocked field locks it, as a user
 would expect.  Callbacks write the predicted values back to the same
@@ -22,7 +28,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, PointerProperty, StringProperty
 
 from .bodysize_addon.errors import BodysizeError
-from .bodysize_addon.keys import KEYS, RANGES, SEXES
+from .bodysize_addon.keys import EXTRA_KEYS, KEYS, RANGES, SEXES, WEIGHT
 from .services import live, session
 from .services.rig_object import RIG_ITEMS
 from .services.settings_io import MeasurementSet
@@ -40,6 +46,11 @@ class Quiet:
         _guard[0] -= 1
 
 
+PANEL_KEYS = KEYS + EXTRA_KEYS  # the 26 lengths, then weight
+to_core = session.to_core  # panel value (metres; weight kg) -> core (mm; weight kg)
+from_core = session.from_core
+
+
 def label_of(key: str) -> str:
     return key.replace("_", " ").capitalize()
 
@@ -47,17 +58,19 @@ def label_of(key: str) -> str:
 def refresh(settings, context=None) -> None:
     """Recompute the unlocked values, their SDs and the plausibility line from the locked values."""
     context = context or bpy.context
-    given = {k: session.to_mm(getattr(settings, k)) for k in KEYS if getattr(settings, f"{k}_lock")}
+    given = locked_values(settings)
     try:
         pred = session.measurement_model(context, settings.sex).predict(given)
     except BodysizeError as exc:
         settings.status = str(exc)
         return
     with Quiet():
-        for k in KEYS:
+        for k in PANEL_KEYS:
+            if k not in pred.values:  # a measurement model without weight: leave it as it is
+                continue
             if pred.source[k] != "input":
-                setattr(settings, k, session.from_mm(pred.values[k]))
-            setattr(settings, f"{k}_sd", session.from_mm(pred.sd[k]))
+                setattr(settings, k, from_core(k, pred.values[k]))
+            setattr(settings, f"{k}_sd", from_core(k, pred.sd[k]))
         pl = pred.plausibility
         if not given:
             settings.plausibility = "no inputs: population average"
@@ -70,7 +83,7 @@ def refresh(settings, context=None) -> None:
 
 
 def apply_values(settings, values: dict, sex: str | None = None, context=None, live: bool = True) -> None:
-    """Lock exactly the keys of ``values`` ({key: mm}), unlock the rest, set the sex, then refresh once.
+    """Lock exactly the keys of ``values`` ({key: mm, weight kg}), unlock the rest, set the sex, then refresh once.
 
     live: with *Live* on, reshape the active body to the new values (Measure Selected
     passes False: the values come from that body, which must stay as it is).
@@ -78,11 +91,11 @@ def apply_values(settings, values: dict, sex: str | None = None, context=None, l
     with Quiet():
         if sex is not None:
             settings.sex = sex
-        for k in KEYS:
+        for k in PANEL_KEYS:
             locked = k in values
             setattr(settings, f"{k}_lock", locked)
             if locked:
-                setattr(settings, k, session.from_mm(values[k]))
+                setattr(settings, k, from_core(k, values[k]))
     refresh(settings, context)
     if live:
         request_live(settings, context)
@@ -105,13 +118,13 @@ def request_live(settings, context=None) -> bool:
 
 
 def locked_values(settings) -> dict:
-    """{key: mm} of the locked keys (KEYS order)."""
-    return {k: session.to_mm(getattr(settings, k)) for k in KEYS if getattr(settings, f"{k}_lock")}
+    """{key: mm (weight kg)} of the locked keys (KEYS order, then weight)."""
+    return {k: to_core(k, getattr(settings, k)) for k in PANEL_KEYS if getattr(settings, f"{k}_lock")}
 
 
 def all_values(settings) -> dict:
-    """{key: mm} of all 26 (inputs and predictions, KEYS order)."""
-    return {k: session.to_mm(getattr(settings, k)) for k in KEYS}
+    """{key: mm (weight kg)} of all 26 and weight (inputs and predictions, KEYS order, then weight)."""
+    return {k: to_core(k, getattr(settings, k)) for k in PANEL_KEYS}
 
 
 def measurement_set(settings) -> MeasurementSet:
@@ -119,8 +132,8 @@ def measurement_set(settings) -> MeasurementSet:
     return MeasurementSet(
         sex=settings.sex,
         values=all_values(settings),
-        locked=frozenset(k for k in KEYS if getattr(settings, f"{k}_lock")),
-        sd={k: session.to_mm(getattr(settings, f"{k}_sd")) for k in KEYS},
+        locked=frozenset(k for k in PANEL_KEYS if getattr(settings, f"{k}_lock")),
+        sd={k: to_core(k, getattr(settings, f"{k}_sd")) for k in PANEL_KEYS},
     )
 
 
@@ -233,6 +246,28 @@ def _settings_class():
             default=session.from_mm(sd[k]),
             options={"HIDDEN", "SKIP_SAVE"},
         )
+    lo, hi = RANGES[WEIGHT]
+    ann[WEIGHT] = FloatProperty(
+        name="Weight",
+        unit="MASS",
+        precision=1,
+        step=50,
+        default=mean.get(WEIGHT, 65.0),
+        min=lo,
+        max=hi,
+        description="Body weight (locked: your value, the body is made to weigh it; "
+        "unlocked: predicted from the locked measurements)",
+        update=_make_value_update(WEIGHT),
+    )
+    ann[f"{WEIGHT}_lock"] = BoolProperty(
+        name="Lock Weight",
+        default=False,
+        update=_on_lock,
+        description="Locked: use this weight as an input; unlocked: predict it from the locked measurements",
+    )
+    ann[f"{WEIGHT}_sd"] = FloatProperty(
+        name="Weight SD", unit="MASS", default=sd.get(WEIGHT, 0.0), options={"HIDDEN", "SKIP_SAVE"}
+    )
     return type(
         "BODYSIZE_PG_settings",
         (bpy.types.PropertyGroup,),

@@ -23,6 +23,7 @@ TEMPLATE_FILE = ASSETS / "template.npz"
 REGIONS_FILE = ASSETS / "regions.npz"
 LANDMARKS_FILE = ASSETS / "landmarks.json"
 REGRESSOR_FILE = ASSETS / "joint_regressor.npz"
+DENSITY_FILE = ASSETS / "density.json"  # fitted body densities (volume.py)
 RIG_NAMES = ("default", "game_engine")
 
 

@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BodysizeError
-from .keys import INDEX, KEYS, RANGES, SEXES, check_value
+from .keys import ALL_KEYS, KEYS, RANGES, SEXES, check_value
 
 FORMATS = ("obj", "ply", "npz")
 ENGINES = ("local", "dask")
@@ -170,11 +170,11 @@ def read_batch_csv(path, suffix: str = "") -> list[Row]:
             if not header:
                 raise BodysizeError(f"{path}: empty CSV (no header line)")
             columns = [c.strip() for c in header]
-            unknown = [c for c in columns if c not in ("id", "sex") and c not in INDEX]
+            unknown = [c for c in columns if c not in ("id", "sex") and c not in ALL_KEYS]
             if unknown:
                 raise BodysizeError(
                     f"{path}: unknown column(s) {', '.join(map(repr, unknown))}; "
-                    f"expected id, sex and measurement keys ({', '.join(KEYS)})"
+                    f"expected id, sex and measurement keys ({', '.join(ALL_KEYS)})"
                 )
             if len(set(columns)) != len(columns):
                 raise BodysizeError(f"{path}: duplicate column names")
@@ -221,7 +221,7 @@ def read_batch_csv(path, suffix: str = "") -> list[Row]:
         if sex not in SEXES:
             problems.append(f"unknown sex {sex!r}: expected 'female' or 'male'")
         given = {}
-        for key in KEYS:
+        for key in ALL_KEYS:  # the 26 (mm) and weight (kg)
             cell = (cells.get(key) or "").strip()
             if cell:
                 try:
@@ -363,24 +363,26 @@ def ensure_generator(sex: str) -> None:
 
 def sample_missing(model, pred, rng: np.random.Generator):
     """A copy of recovery.Prediction ``pred`` whose predicted values are drawn from their joint
-    conditional Gaussian N(mu_m|g, S_mm - S_mg S_gg^-1 S_gm) of ``model`` (mm), clipped to RANGES."""
+    conditional Gaussian N(mu_m|g, S_mm - S_mg S_gg^-1 S_gm) of ``model`` (mm; weight kg when the
+    model has it), clipped to RANGES."""
     from dataclasses import replace
 
-    g = np.array([INDEX[k] for k in KEYS if pred.source[k] == "input"], dtype=np.int64)
-    m = np.array([INDEX[k] for k in KEYS if pred.source[k] != "input"], dtype=np.int64)
+    keys = model.keys  # the 26, or the 26 and weight
+    g = np.array([i for i, k in enumerate(keys) if pred.source[k] == "input"], dtype=np.int64)
+    m = np.array([i for i, k in enumerate(keys) if pred.source[k] != "input"], dtype=np.int64)
     if m.size == 0:
         return pred
     cov = model.cov
     cond = cov[np.ix_(m, m)]
     if g.size:
-        coef = model.predictor([KEYS[i] for i in g], "gaussian").coef  # S_gg^-1 S_gm, (g, m)
+        coef = model.predictor([keys[i] for i in g], "gaussian").coef  # S_gg^-1 S_gm, (g, m)
         cond = cond - cov[np.ix_(g, m)].T @ coef
     cond = 0.5 * (cond + cond.T) + 1e-9 * np.trace(cond) / m.size * np.eye(m.size)
     draw = np.linalg.cholesky(cond) @ rng.standard_normal(m.size)
     values = dict(pred.values)
     for j, i in enumerate(m):
-        lo, hi = RANGES[KEYS[i]]
-        values[KEYS[i]] = float(np.clip(values[KEYS[i]] + draw[j], lo, hi))
+        lo, hi = RANGES[keys[i]]
+        values[keys[i]] = float(np.clip(values[keys[i]] + draw[j], lo, hi))
     return replace(pred, values=values)
 
 
@@ -464,7 +466,7 @@ def run_chunk(settings: dict, tasks: list) -> dict:
             t0 = time.perf_counter()  # the one-off set-up is not this row's time
             body = make_body(sex, ident, given, refine=refine, seed=seed)
             v = check_vertices(body.vertices, f"row {number}")
-            misses = [abs(body.measured[k] - body.targets[k]) for k in given]
+            misses = [abs(body.measured[k] - body.targets[k]) for k in given if k in KEYS]  # mm (not kg)
             res = {"row": number, "ok": True, "miss": max(misses) if misses else None, "warnings": list(body.warnings)}
             if fmt == "npz":
                 res["npz"] = {

@@ -55,13 +55,25 @@ def _cmd_measure(args) -> int:
     from .keys import KIND
     from .measure import measure
     from .meshio import read_mesh
+    from .volume import body_volume, density
 
-    values = check_measured(measure(read_mesh(args.body)), args.body)
+    vertices = read_mesh(args.body)
+    values = check_measured(measure(vertices), args.body)
+    volume = body_volume(vertices)  # m^3; the mass is volume x the fitted density of a sex
+    sexes = [args.sex] if args.sex else ["female", "male"]
+    masses = {s: density(s) * volume for s in sexes}
     if args.json:
-        print(json.dumps({k: round(val, 1) for k, val in values.items()}))
+        out = {k: round(val, 1) for k, val in values.items()}
+        out["volume_l"] = round(volume * 1000.0, 2)
+        if args.sex:
+            out["weight"] = round(masses[args.sex], 2)
+        print(json.dumps(out))
     else:
         for k, val in values.items():
             print(f"{k:18s} {KIND[k]:8s} {val:8.1f} mm")
+        print(f"{'volume':18s} {'volume':8s} {volume * 1000.0:8.2f} L")
+        for s, m in masses.items():
+            print(f"{'weight':18s} {'mass':8s} {m:8.2f} kg ({s} density {density(s):.0f} kg/m^3)")
     sys.stdout.flush()
     return 0
 
@@ -123,6 +135,10 @@ def _cmd_generate(args) -> int:
     msg = f"wrote {out}"
     if errs:
         msg += f"; given measurements hit within {max(errs):.2f} mm (max)"
+    if "weight" in body.measured:
+        msg += f"; mass {body.measured['weight']:.1f} kg"
+        if "weight" in body.targets:
+            msg += f" ({body.source['weight']} weight {body.targets['weight']:.1f} kg)"
     msg += f"; {report['timings_ms']['total']:.0f} ms"
     print(msg, file=sys.stderr)
     return 0
@@ -210,9 +226,16 @@ def _add_landmarks(sub) -> None:
 
 
 def _add_measure(sub) -> None:
-    p = sub.add_parser("measure", help="print the 26 body measurements (mm) of an OBJ/PLY body")
+    p = sub.add_parser("measure", help="print the 26 body measurements (mm) and the mass (kg) of an OBJ/PLY body")
     p.add_argument("body", help="body mesh in the template topology (.obj or .ply, metres, Z up)")
-    p.add_argument("--json", action="store_true", help="print one JSON object {key: mm}")
+    p.add_argument(
+        "--sex",
+        choices=("female", "male"),
+        help="whose fitted body density weighs the body (default: both are printed)",
+    )
+    p.add_argument(
+        "--json", action="store_true", help="print one JSON object {key: mm, volume_l, weight kg (with --sex)}"
+    )
     p.set_defaults(func=_cmd_measure)
 
 
@@ -236,11 +259,15 @@ def _add_recovery(sub) -> None:
     p = sub.add_parser(
         "predict",
         help="predict missing measurements from the given ones",
-        description="Predict all 26 measurements (mm) from any subset, with an SD per value.",
+        description="Predict all 26 measurements (mm) and weight (kg) from any subset, with an SD per value.",
     )
     p.add_argument("--sex", required=True, choices=SEXES)
     p.add_argument(
-        "--set", action="append", metavar="KEY=MM", default=[], help="a given measurement in millimetres (repeatable)"
+        "--set",
+        action="append",
+        metavar="KEY=MM",
+        default=[],
+        help="a given measurement in millimetres, or weight=KG (repeatable)",
     )
     p.add_argument("--method", choices=METHODS, default="gaussian")
     p.add_argument(
@@ -255,8 +282,8 @@ def _add_recovery(sub) -> None:
     b = sub.add_parser(
         "measurement-models",
         help="rebuild assets/measurement_model_{female,male}.npz from ANSUR II",
-        description="Fit the ANSUR II measurement models on the survey's training rows (the seeded held-out "
-        "10 %% excluded) and write them.",
+        description="Fit the ANSUR II measurement models (26 + weight) on the training people "
+        "(held-out 10 %% per sex left out) and write them.",
     )
     b.add_argument("--data-dir", type=Path, default=None, help="folder of the ANSUR II CSVs")
     b.add_argument("--out-dir", type=Path, default=None, help="output folder (default: assets/)")
@@ -287,8 +314,10 @@ def _add_train(sub) -> None:
 def _add_generate(sub) -> None:
     p = sub.add_parser("generate", help="make a body (OBJ/PLY) from a few measurements")
     p.add_argument("--sex", required=True, choices=("female", "male"))
-    p.add_argument("--set", action="append", metavar="KEY=MM", default=[], help="a given measurement (mm), repeatable")
-    p.add_argument("--measurements", metavar="FILE.json", help="given measurements as JSON {key: mm}")
+    p.add_argument(
+        "--set", action="append", metavar="KEY=MM", default=[], help="a given measurement (mm; weight=KG), repeatable"
+    )
+    p.add_argument("--measurements", metavar="FILE.json", help="given measurements as JSON {key: mm, weight: kg}")
     p.add_argument("--no-refine", action="store_true", help="skip the trust-region refinement")
     p.add_argument("--model", help="shape model npz (default: assets/models/SEX.npz)")
     p.add_argument("--measurement-model", default="ansur", metavar="ansur|population|PATH")

@@ -17,7 +17,13 @@ of :func:`.inputs.check_consistent`) yields a body: a decoded body that is
 degenerate (lying, upside down, a tape section missing) is replaced by one
 decoded nearer the population and scaled (:meth:`Generator.decode_safely`), and
 refinement keeps the best iterate.  A given value missed by more than
-``MISS_WARNING_MM`` is named in ``GeneratedBody.warnings``.
+``MISS_WARNING_MM`` (a given weight: by more than ``MISS_WARNING_WEIGHT``, 1 %)
+is named in ``GeneratedBody.warnings``.
+
+Body weight (kg): given or predicted by the ANSUR II model like the 26, the
+body's mass is density(sex) * enclosed volume (:mod:`.volume`); refinement
+pulls it onto a given weight (weight 1.0) or back within 2 kg of a predicted
+one (weight 0.5), as for a measurement.
 """
 
 from __future__ import annotations
@@ -41,6 +47,11 @@ EXTRA_REFINE_PASSES = 2
 GIVEN_ONLY_PREDICTED_WEIGHT = 0.02  # predicted keys' weight in the last pass for missed given keys
 MISS_WARNING_MM = 2.0  # a given value missed by more than this is named in the warnings
 FALLBACK_BLENDS = (0.5, 0.0)  # shares of the (scaled) targets' distance from the mean tried after a failed decode
+WEIGHT = "weight"
+PREDICTED_TOLERANCE_KG = 2.0  # dead zone of a predicted weight (its SD given all 26 is ~1.6 kg)
+REFINE_TOLERANCE_KG = 0.2  # a given weight this close needs no further pass
+PREDICTED_OVERSHOOT_KG = 0.5
+MISS_WARNING_WEIGHT = 0.01  # a given weight missed by more than this share of it is named in the warnings
 
 
 @lru_cache(maxsize=1)
@@ -57,6 +68,8 @@ class GeneratedBody:
 
     vertices: (13380, 3) float64 metres, feet at z = 0; targets/sd: {key: mm};
     source: {key: "input"|"predicted"}; measured: {key: mm} on the result;
+    all four also hold "weight" (kg; measured = the body's mass) when the
+    generator has a body density and a weight target (given or predicted);
     refined: {key: bool} whether refinement pulled the key (every given key; a
     predicted one only when the body missed it by more than 15 mm);
     plausibility: recovery.Plausibility; timings: {step: seconds}.
@@ -72,12 +85,21 @@ class GeneratedBody:
     timings: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
 
-    def misses(self, tolerance_mm: float = MISS_WARNING_MM) -> dict[str, float]:
-        """{key: measured - target mm} of the given keys missed by more than ``tolerance_mm``."""
+    def misses(self, tolerance_mm: float = MISS_WARNING_MM, weight_share: float = MISS_WARNING_WEIGHT) -> dict:
+        """{key: measured - target} (mm; weight kg) of the given keys missed by more than their tolerance.
+
+        tolerance_mm for the 26; a given weight by more than ``weight_share`` of it.
+        """
+
+        def tolerance(k):
+            return weight_share * self.targets[k] if k == WEIGHT else tolerance_mm
+
         return {
             k: self.measured[k] - self.targets[k]
-            for k in KEYS
-            if self.source[k] == "input" and abs(self.measured[k] - self.targets[k]) > tolerance_mm
+            for k in self.targets
+            if self.source.get(k) == "input"
+            and k in self.measured
+            and abs(self.measured[k] - self.targets[k]) > tolerance(k)
         }
 
     def report(self) -> dict:
@@ -93,7 +115,7 @@ class GeneratedBody:
                     "error": round(self.measured[k] - self.targets[k], 2),
                     "refined": bool(self.refined.get(k, False)),
                 }
-                for k in KEYS
+                for k in KEYS + ((WEIGHT,) if WEIGHT in self.measured and WEIGHT in self.targets else ())
             },
             "plausibility": {"d2": pl.d2, "dof": pl.dof, "p": pl.p, "label": pl.label},
             "timings_ms": {k: round(v * 1000, 2) for k, v in self.timings.items()},
@@ -114,10 +136,15 @@ class Generator:
 
     shape_model: path or ShapeModel (default ``assets/models/{sex}.npz``);
     measurement_model: "ansur" (default), "population" or a path (see
-    :func:`.recovery.load_measurement_model`); method: recovery method.
+    :func:`.recovery.load_measurement_model`); method: recovery method;
+    density: body density kg/m^3 for the mass, "default" (``assets/density.json``,
+    None when that file is missing) or None (no mass: weight is neither measured
+    nor refined, e.g. when fitting the density itself).
     """
 
-    def __init__(self, sex: str, shape_model=None, measurement_model="ansur", method: str = "gaussian"):
+    def __init__(
+        self, sex: str, shape_model=None, measurement_model="ansur", method: str = "gaussian", density="default"
+    ):
         from .assets import default_model_path
         from .recovery import load_measurement_model
         from .shape_model import ShapeModel
@@ -135,10 +162,16 @@ class Generator:
         else:
             self.measurements = load_measurement_model(sex, measurement_model)
         self.method = method
+        if isinstance(density, str) and density == "default":
+            from .assets import DENSITY_FILE
+            from .volume import density as fitted_density
+
+            density = fitted_density(sex) if DENSITY_FILE.is_file() else None
+        self.density = None if density is None else float(density)
         self.decoder = shared_decoder()
 
     def predict(self, given: dict):
-        """Validated given values -> recovery.Prediction of all 26.
+        """Validated given values -> recovery.Prediction of all 26 (and weight, kg).
 
         Raises BodysizeError naming the inputs when two given values conflict
         (:func:`.inputs.check_consistent`: "crotch_height 1700 is above stature 1600").
@@ -189,28 +222,75 @@ class Generator:
         """(26,) mm in KEYS order -> (13380, 3) vertices on the floor, unrefined."""
         return place_on_floor(self.decoder.decode(self.shape.code(values)))
 
-    def generate(self, given: dict, refine: bool = True) -> GeneratedBody:
+    def mass(self, vertices: np.ndarray) -> float:
+        """Mass (kg) of a body (13380, 3) metres: this generator's density * enclosed volume."""
+        from .volume import body_volume
+
+        if self.density is None:
+            raise BodysizeError(
+                "no body density for the mass: fit assets/density.json (`scripts/weight_report.py fit-density`)"
+            )
+        return self.density * body_volume(vertices)
+
+    def generate(self, given: dict, refine: bool = True, refine_weight: bool = True) -> GeneratedBody:
+        """A body from the ``given`` values ({key: mm, weight: kg}); see the module docstring.
+
+        refine: run the refinement; refine_weight: include the weight (given or
+        predicted) in it (False: the weight only conditions the prediction).
+        """
+        given = check_values(given)
+        if WEIGHT in given and self.density is None:
+            raise BodysizeError(
+                "weight given, but there is no body density to weigh the body: "
+                "fit assets/density.json (`scripts/weight_report.py fit-density`)"
+            )
+        with_mass = self.density is not None
         timings = {}
         t0 = time.perf_counter()
         pred = self.predict(given)
+        if not with_mass:  # a predicted weight is meaningless without a mass to compare it with
+            pred = _without_weight(pred)
+        keys = [k for k in pred.values if k in KEYS or (k == WEIGHT and with_mass)]
         t1 = time.perf_counter()
         timings["predict"] = t1 - t0
         timings["shape_code"] = 0.0  # part of "decode" (decode_safely codes and decodes)
         values = np.array([pred.values[k] for k in KEYS])
         t2 = time.perf_counter()
         vertices, measured, how = self.decode_safely(values)
+        if with_mass:
+            measured[WEIGHT] = self.mass(vertices)
         t3 = time.perf_counter()
         timings["decode"] = t3 - t2
-        refined = {k: False for k in KEYS}
+        refined = {k: False for k in keys}
         if refine:
             from .refine import objective
             from .refine import refine as refine_body
 
             # Given keys are pulled onto their targets; predicted ones (weight 0.5) only back
-            # inside +-15 mm of theirs, also when refining the others makes them drift.
-            weights = {k: GIVEN_WEIGHT if pred.source[k] == "input" else PREDICTED_WEIGHT for k in KEYS}
-            slack = {k: 0.0 if pred.source[k] == "input" else PREDICTED_TOLERANCE_MM for k in KEYS}
-            best = objective(measured, pred.values, weights, slack)
+            # inside +-15 mm of theirs (a predicted weight: +-2 kg), also when refining the
+            # others makes them drift.
+            source = pred.source
+            weights = {k: GIVEN_WEIGHT if source[k] == "input" else PREDICTED_WEIGHT for k in keys}
+            slack = {k: 0.0 if source[k] == "input" else PREDICTED_TOLERANCE_MM for k in keys}
+            tol = {k: REFINE_TOLERANCE_MM if source[k] == "input" else PREDICTED_OVERSHOOT_MM for k in keys}
+            if WEIGHT in keys:
+                slack[WEIGHT] = 0.0 if source[WEIGHT] == "input" else PREDICTED_TOLERANCE_KG
+                tol[WEIGHT] = REFINE_TOLERANCE_KG if source[WEIGHT] == "input" else PREDICTED_OVERSHOOT_KG
+            rkeys = [k for k in keys if k != WEIGHT or refine_weight]
+            targets = {k: pred.values[k] for k in rkeys}
+            weights = {k: weights[k] for k in rkeys}
+            rslack = {k: slack[k] for k in rkeys}
+
+            def refined_body(start, key_weights):
+                # (refined vertices, their measured values incl. the mass, info) of one refine() call
+                info = {}
+                new = refine_body(start, dict(targets), key_weights, slack=rslack, info=info, density=self.density)
+                new_measured = info.get("measured")
+                if new_measured is not None and with_mass:
+                    new_measured = {**new_measured, WEIGHT: self.mass(new)}  # also when not a target
+                return new, new_measured, info
+
+            best = objective(measured, targets, weights, rslack)
             # A measurement that takes a maximum or a most-posterior point can switch to another
             # level as the body changes; then the tapes located on the refined body disagree with
             # the ones refinement held fixed.  Refining again from the refined body (tapes
@@ -218,39 +298,35 @@ class Generator:
             # refine() never returns a body further from the targets than its start, so each
             # pass keeps or improves the best body.
             for _ in range(1 + EXTRA_REFINE_PASSES):
-                miss = [
-                    k
-                    for k in KEYS
-                    if abs(measured[k] - pred.values[k])
-                    > slack[k] + (REFINE_TOLERANCE_MM if pred.source[k] == "input" else PREDICTED_OVERSHOOT_MM)
-                ]
+                miss = [k for k in rkeys if abs(measured[k] - pred.values[k]) > slack[k] + tol[k]]
                 if not miss:
                     break
-                info = {}
-                new = refine_body(vertices, dict(pred.values), weights, slack=slack, info=info)
-                new_measured = info.get("measured")
+                new, new_measured, info = refined_body(vertices, weights)
                 if new_measured is None or info.get("kept_start"):
                     break  # no improvement possible from here
-                score = objective(new_measured, pred.values, weights, slack)
+                score = objective(new_measured, targets, weights, rslack)
                 if score >= best:
                     break
                 vertices, measured, best = place_on_floor(new), new_measured, score
-            given_targets = {k: pred.values[k] for k in KEYS if pred.source[k] == "input"}
-            if objective(measured, given_targets, slack={k: MISS_WARNING_MM for k in given_targets}) > 0:
+            given_targets = {k: targets[k] for k in rkeys if source[k] == "input"}
+            warn_band = {
+                k: MISS_WARNING_WEIGHT * v if k == WEIGHT else MISS_WARNING_MM for k, v in given_targets.items()
+            }
+            if objective(measured, given_targets, slack=warn_band) > 0:
                 # Far from the population the many predicted targets (0.5 each) can outvote a given
                 # one; a last pass with them nearly free is kept when it brings the given ones closer.
-                light = {k: GIVEN_WEIGHT if k in given_targets else GIVEN_ONLY_PREDICTED_WEIGHT for k in KEYS}
-                info = {}
-                new = refine_body(vertices, dict(pred.values), light, slack=slack, info=info)
+                light = {k: GIVEN_WEIGHT if k in given_targets else GIVEN_ONLY_PREDICTED_WEIGHT for k in rkeys}
+                new, new_measured, info = refined_body(vertices, light)
                 if (
                     not info.get("kept_start")
-                    and "measured" in info
-                    and (objective(info["measured"], given_targets) < objective(measured, given_targets))
+                    and new_measured is not None
+                    and (objective(new_measured, given_targets) < objective(measured, given_targets))
                 ):
-                    vertices, measured = place_on_floor(new), info["measured"]
+                    vertices, measured = place_on_floor(new), new_measured
+            margin = {k: 0.1 if k == WEIGHT else 0.5 for k in keys}  # kg / mm inside the band's edge
             refined = {
-                k: pred.source[k] == "input" or abs(measured[k] - pred.values[k]) >= PREDICTED_TOLERANCE_MM - 0.5
-                for k in KEYS
+                k: k in rkeys and (source[k] == "input" or abs(measured[k] - pred.values[k]) >= slack[k] - margin[k])
+                for k in keys
             }
             timings["refine"] = time.perf_counter() - t3
         timings["total"] = time.perf_counter() - t0
@@ -267,25 +343,48 @@ class Generator:
                 f"a body nearer the population ({how})"
             )
         body = GeneratedBody(
-            vertices, dict(pred.values), dict(pred.sd), dict(pred.source), measured, refined, pl, timings, warnings
+            vertices,
+            {k: pred.values[k] for k in keys},
+            {k: pred.sd[k] for k in keys},
+            {k: pred.source[k] for k in keys},
+            measured,
+            refined,
+            pl,
+            timings,
+            warnings,
         )
         body.warnings.extend(miss_warnings(body))
         return body
 
 
 def miss_warnings(body: GeneratedBody, tolerance_mm: float = MISS_WARNING_MM) -> list[str]:
-    """One short line per given key missed by more than ``tolerance_mm``, e.g. for a panel's status line.
+    """One short line per given key missed by more than ``tolerance_mm`` (weight: 1 %), e.g. for a panel.
 
-    "waist_girth missed by -47.0 mm (2200 asked, 2153.0 on the body)"; empty when every given value is hit.
+    "waist_girth missed by -47.0 mm (2200 asked, 2153.0 on the body)", "weight missed by +1.2 kg (60 asked,
+    61.2 on the body)"; empty when every given value is hit.
     """
+    from .keys import UNIT
+
     return [
-        f"{k} missed by {d:+.1f} mm ({body.targets[k]:g} asked, {body.measured[k]:.1f} on the body)"
+        f"{k} missed by {d:+.1f} {UNIT[k]} ({body.targets[k]:g} asked, {body.measured[k]:.1f} on the body)"
         for k, d in body.misses(tolerance_mm).items()
     ]
 
 
+def _without_weight(pred):
+    """A recovery.Prediction without its weight entry (for a generator that cannot weigh bodies)."""
+    from dataclasses import replace
+
+    return replace(
+        pred,
+        values={k: v for k, v in pred.values.items() if k != WEIGHT},
+        sd={k: v for k, v in pred.sd.items() if k != WEIGHT},
+        source={k: v for k, v in pred.source.items() if k != WEIGHT},
+    )
+
+
 def read_measurement_set(path) -> tuple[dict, str | None]:
-    """({key: mm} validated inputs, sex or None) from a measurement JSON file.
+    """({key: mm, weight: kg} validated inputs, sex or None) from a measurement JSON file.
 
     Accepts {key: number} or predict's {key: {"value": mm, "source": ...}}
     (only "input" entries are inputs), with an optional "sex" (any case); a

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BodysizeError
-from .keys import KEYS, RANGES, SEXES
+from .keys import ALL_KEYS, KEYS, RANGES, SEXES
 
 MAX_NUMBER_CHARS = 40
 MAX_SET_BYTES = 1_000_000
@@ -69,15 +69,16 @@ def show_value(value, limit: int = 40) -> str:
 
 
 # ------------------------------------------------------------------ numbers
-def number(value, what: str = "value") -> float:
+def number(value, what: str = "value", unit: str = "millimetres") -> float:
     """A finite float from an int/float or an ASCII decimal string; else a one-line error.
 
-    ``what`` starts the message (e.g. ``"waist_girth"``).  Booleans, ``None``,
+    ``what`` starts the message (e.g. ``"waist_girth"``), ``unit`` names what
+    the number should be in (``"kilograms"`` for weight).  Booleans, ``None``,
     ``1_650``, non-ASCII digits, ``nan``/``inf`` and strings over 40
     characters are refused.
     """
     if isinstance(value, (bool, np.bool_)) or value is None:
-        raise BodysizeError(f"{what}: {show_value(value)} is not a number (millimetres)")
+        raise BodysizeError(f"{what}: {show_value(value)} is not a number ({unit})")
     if isinstance(value, (int, float, np.integer, np.floating)):
         try:
             v = float(value)
@@ -92,10 +93,11 @@ def number(value, what: str = "value") -> float:
         if s.lower().lstrip("+-") in ("nan", "inf", "infinity"):
             raise BodysizeError(f"{what}: {show_value(value)} is not a finite number")
         if not _NUMBER.fullmatch(s):
-            raise BodysizeError(f"{what}: {show_value(value)} is not a number (millimetres, ASCII digits)")
+            digits = "" if s.isascii() else ", ASCII digits"  # say why "１６５０" is refused
+            raise BodysizeError(f"{what}: {show_value(value)} is not a number ({unit}{digits})")
         v = float(s)
     else:
-        raise BodysizeError(f"{what}: {show_value(value)} is not a number (millimetres)")
+        raise BodysizeError(f"{what}: {show_value(value)} is not a number ({unit})")
     if not math.isfinite(v):
         raise BodysizeError(f"{what}: {show_value(value)} is not a finite number")
     return v
@@ -281,11 +283,11 @@ def check_csv_columns(path, columns: list[str], require_sex: bool = True) -> Non
     """Raise a one-line BodysizeError for an empty header, unknown or duplicate columns, or no ``sex`` column."""
     if not columns:
         raise BodysizeError(f"{path}: empty CSV (no header line)")
-    unknown = [c for c in columns if c not in CSV_META_COLUMNS and c not in KEYS]
+    unknown = [c for c in columns if c not in CSV_META_COLUMNS and c not in ALL_KEYS]
     if unknown:
         raise BodysizeError(
             f"{path}: unknown column(s) {', '.join(show_value(c) for c in unknown[:5])}; "
-            f"expected id, sex and measurement keys ({', '.join(KEYS)})"
+            f"expected id, sex and measurement keys ({', '.join(ALL_KEYS)})"
         )
     if require_sex and "sex" not in columns:
         raise BodysizeError(f"{path}: no 'sex' column")
@@ -294,7 +296,7 @@ def check_csv_columns(path, columns: list[str], require_sex: bool = True) -> Non
 
 
 def parse_csv_row(row: CsvRow, require_sex: bool = True) -> tuple[str | None, dict[str, float]]:
-    """(sex, {key: mm}) from a row of checked columns; every problem of the row in one BodysizeError.
+    """(sex, {key: mm; weight kg}) from a row of checked columns; every problem of the row in one BodysizeError.
 
     The sex is case-insensitive; an empty sex cell is an error only with
     ``require_sex``.  Empty measurement cells are not inputs; values go
@@ -313,7 +315,7 @@ def parse_csv_row(row: CsvRow, require_sex: bool = True) -> tuple[str | None, di
     except BodysizeError as exc:
         problems.append(str(exc).removeprefix("sex: "))
     given = {}
-    for key in KEYS:
+    for key in ALL_KEYS:  # the 26 (mm) and weight (kg)
         cell = row.get(key)
         if not cell:
             continue

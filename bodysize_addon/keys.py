@@ -4,6 +4,11 @@ This is the one list every other module uses (measure, population, models,
 the Blender panel).  Values are millimetres everywhere.  ``RANGES`` are the
 limits of a physically possible adult body; a value outside them is rejected
 as bad input (documented in ``docs/measurements.md``).
+
+Body weight is an optional input next to the 26 (``EXTRA_KEYS``), in
+kilograms: it is not a tape measurement, so it stays out of ``KEYS`` (whose
+order every ``(..., 26)`` array follows) and is validated by the same
+:func:`check_value` with its own unit (``UNIT``) and range.
 """
 
 from __future__ import annotations
@@ -45,6 +50,16 @@ KIND: dict[str, str] = {row[0]: row[1] for row in _TABLE}
 ANSUR_COLUMN: dict[str, str] = {row[0]: row[2] for row in _TABLE}
 RANGES: dict[str, tuple[float, float]] = {row[0]: row[3] for row in _TABLE}
 INDEX: dict[str, int] = {k: i for i, k in enumerate(KEYS)}
+
+# Optional inputs that are not tape measurements: key -> (unit, unit name, (min, max)).
+WEIGHT = "weight"
+_EXTRA_TABLE = [(WEIGHT, "kg", "kilograms", (25, 300))]
+EXTRA_KEYS: tuple[str, ...] = tuple(row[0] for row in _EXTRA_TABLE)
+ALL_KEYS: tuple[str, ...] = KEYS + EXTRA_KEYS  # every key a user may give, in output order
+UNIT: dict[str, str] = {**{k: "mm" for k in KEYS}, **{row[0]: row[1] for row in _EXTRA_TABLE}}
+_UNIT_NAME = {**{k: "millimetres" for k in KEYS}, **{row[0]: row[2] for row in _EXTRA_TABLE}}
+RANGES.update({row[0]: row[3] for row in _EXTRA_TABLE})
+KIND[WEIGHT] = "mass"
 SEXES = ("female", "male")
 GROUPS = {
     "Heights": [k for k in KEYS if KIND[k] == "height"],
@@ -62,22 +77,22 @@ def check_sex(sex: str) -> str:
 
 
 def check_value(key: str, value) -> float:
-    """Validate one measurement given by a user; returns it as float mm."""
+    """Validate one value given by a user; returns it as float in the key's unit (mm; weight kg)."""
     from .inputs import number, show_value  # ASCII decimal only, finite, length-limited (the one number parser)
 
-    if key not in INDEX:
-        raise BodysizeError(f"unknown measurement {show_value(key)}; known: {', '.join(KEYS)}")
-
-    v = number(value, key)
+    if key not in UNIT:
+        raise BodysizeError(f"unknown measurement {show_value(key)}; known: {', '.join(ALL_KEYS)}")
+    unit = UNIT[key]
+    v = number(value, key, _UNIT_NAME[key])
     if v <= 0:
-        raise BodysizeError(f"{key}: {v:g} mm must be positive")
+        raise BodysizeError(f"{key}: {v:g} {unit} must be positive")
     lo, hi = RANGES[key]
     if not lo <= v <= hi:
-        raise BodysizeError(f"{key}: {v:g} mm is outside the physical range {lo}-{hi} mm")
+        raise BodysizeError(f"{key}: {v:g} {unit} is outside the physical range {lo}-{hi} {unit}")
     return v
 
 
 def check_values(values: dict) -> dict[str, float]:
-    """Validate a {key: mm} mapping; returns a new dict in ``KEYS`` order."""
+    """Validate a {key: value} mapping (mm; weight kg); returns a new dict in ``ALL_KEYS`` order."""
     checked = {k: check_value(k, v) for k, v in values.items()}
-    return {k: checked[k] for k in KEYS if k in checked}
+    return {k: checked[k] for k in ALL_KEYS if k in checked}

@@ -1,10 +1,13 @@
 """Recovery of missing body measurements, and how plausible the given ones are.
 
 A :class:`MeasurementModel` holds the mean and covariance of the 26
-measurements (millimetres, ``keys.KEYS`` order) of a training population:
+measurements (millimetres, ``keys.KEYS`` order) of a training population,
+optionally followed by body weight (kg, ``keys.ALL_KEYS`` order, 27 variables):
 the ANSUR II survey (``assets/measurement_model_{sex}.npz``, built by
-``bodysize_build.measurement_models``) or the synthetic bodies of the shape model
-(embedded in ``assets/models/{sex}.npz`` under the prefix ``mm_``).
+``bodysize_build.measurement_models`` from the training people of the held-out
+split, with weight) or the synthetic bodies of the shape model (embedded in
+``assets/models/{sex}.npz`` under the prefix ``mm_``, 26 only).  A weight given
+to a model without weight is passed through as an input but conditions nothing.
 
 From any subset of given measurements it predicts the others by one of:
 
@@ -45,7 +48,7 @@ from scipy.stats import chi2
 
 from .assets import load_npz, measurement_model_path
 from .errors import BodysizeError
-from .keys import INDEX, KEYS, RANGES, check_sex, check_values
+from .keys import ALL_KEYS, INDEX, KEYS, RANGES, UNIT, check_sex, check_values
 
 FORMAT_VERSION = 1
 METHODS = ("gaussian", "algorithm2", "linear")
@@ -59,6 +62,7 @@ P_VERY_UNUSUAL = 0.001
 N_KEYS = len(KEYS)
 _RANGE_LO = np.array([RANGES[k][0] for k in KEYS], dtype=np.float64)
 _RANGE_HI = np.array([RANGES[k][1] for k in KEYS], dtype=np.float64)
+MODEL_KEYS = (KEYS, ALL_KEYS)  # the variables a model may have: the 26, or the 26 and weight
 _CACHE_LIMIT = 4096
 
 
@@ -80,10 +84,10 @@ class Plausibility:
 
 @dataclass(frozen=True)
 class Prediction:
-    """All 26 measurements for one person.
+    """All 26 measurements (and weight, when the model or the input has it) for one person.
 
-    values: {key: mm} for every key in KEYS order (given ones unchanged);
-    sd: {key: mm} uncertainty of each value (0 for given ones);
+    values: {key: mm (weight: kg)} for every key in ALL_KEYS order (given ones
+    unchanged); sd: {key: mm (kg)} uncertainty of each value (0 for given ones);
     source: {key: "input" | "predicted"}; plausibility of the given values;
     method: the recovery method used.
     """
@@ -96,7 +100,7 @@ class Prediction:
 
     def to_json(self) -> dict:
         """{key: {"value", "sd", "source"}} for all keys plus "plausibility"."""
-        out: dict = {k: {"value": self.values[k], "sd": self.sd[k], "source": self.source[k]} for k in KEYS}
+        out: dict = {k: {"value": self.values[k], "sd": self.sd[k], "source": self.source[k]} for k in self.values}
         pl = self.plausibility
         out["plausibility"] = {"d2": pl.d2, "dof": pl.dof, "p": pl.p, "label": pl.label}
         return out
@@ -127,30 +131,38 @@ def plausibility_label(p: float) -> str:
 
 
 class MeasurementModel:
-    """Mean and covariance of the 26 measurements of a training population.
+    """Mean and covariance of the 26 measurements (and optionally weight) of a training population.
 
-    mean: (26,) float64 mm; cov: (26, 26) float64 mm^2 (sample covariance,
-    ddof = 1, symmetric positive definite); n_samples: rows it was fitted on;
-    label: free text saying where it came from.
+    mean: (p,) float64 mm (weight kg); cov: (p, p) float64 (sample covariance,
+    ddof = 1, symmetric positive definite); p = 26 (``keys.KEYS``) or 27
+    (``keys.ALL_KEYS``: the 26, then weight); n_samples: rows it was fitted on;
+    label: free text saying where it came from.  ``keys`` names the variables.
     """
 
     def __init__(self, mean, cov, n_samples: int, label: str = ""):
         mean = np.asarray(mean, dtype=np.float64)
         cov = np.asarray(cov, dtype=np.float64)
-        if mean.shape != (N_KEYS,) or cov.shape != (N_KEYS, N_KEYS):
+        p = mean.shape[0] if mean.ndim == 1 else -1
+        if p not in (len(KEYS), len(ALL_KEYS)) or cov.shape != (p, p):
             raise BodysizeError(
-                f"measurement model needs mean (26,) and cov (26, 26), " f"got {mean.shape} and {cov.shape}"
+                f"measurement model needs mean (26,) and cov (26, 26) (or 27 with weight), "
+                f"got {mean.shape} and {cov.shape}"
             )
         if not (np.isfinite(mean).all() and np.isfinite(cov).all()):
             raise BodysizeError("measurement model has non-finite mean or covariance")
         if not np.allclose(cov, cov.T, rtol=1e-10, atol=1e-8 * np.abs(cov).max()):
             raise BodysizeError("measurement model covariance is not symmetric")
-        if int(n_samples) != n_samples or n_samples < N_KEYS + 2:
-            raise BodysizeError(f"measurement model needs at least {N_KEYS + 2} samples, got {n_samples}")
+        if int(n_samples) != n_samples or n_samples < p + 2:
+            raise BodysizeError(f"measurement model needs at least {p + 2} samples, got {n_samples}")
         try:
             cho_factor(cov)
         except LinAlgError:
             raise BodysizeError("measurement model covariance is not positive definite") from None
+        self.keys = KEYS if p == len(KEYS) else ALL_KEYS
+        self.n = p
+        self.index = {k: i for i, k in enumerate(self.keys)}  # the 26 keep their KEYS index; weight is 26
+        self._lo = np.array([RANGES[k][0] for k in self.keys], dtype=np.float64)
+        self._hi = np.array([RANGES[k][1] for k in self.keys], dtype=np.float64)
         self.mean = mean
         self.cov = 0.5 * (cov + cov.T)
         self.n_samples = int(n_samples)
@@ -162,21 +174,23 @@ class MeasurementModel:
     # ------------------------------------------------------------ construction
     @classmethod
     def fit(cls, rows, label: str = "") -> MeasurementModel:
-        """Fit to ``rows``: (n, 26) float mm in KEYS order, n >= 28."""
+        """Fit to ``rows``: (n, 26) float mm in KEYS order (or (n, 27): then weight kg), n >= p + 2."""
         rows = np.asarray(rows, dtype=np.float64)
-        if rows.ndim != 2 or rows.shape[1] != N_KEYS:
-            raise BodysizeError(f"measurement rows must be (n, 26), got shape {rows.shape}")
+        if rows.ndim != 2 or rows.shape[1] not in (len(KEYS), len(ALL_KEYS)):
+            raise BodysizeError(f"measurement rows must be (n, 26) (or (n, 27) with weight), got shape {rows.shape}")
         if not np.isfinite(rows).all():
             raise BodysizeError("measurement rows contain NaN or infinite values")
-        if rows.shape[0] < N_KEYS + 2:
-            raise BodysizeError(f"need at least {N_KEYS + 2} rows to fit a measurement model, " f"got {rows.shape[0]}")
+        if rows.shape[0] < rows.shape[1] + 2:
+            raise BodysizeError(
+                f"need at least {rows.shape[1] + 2} rows to fit a measurement model, got {rows.shape[0]}"
+            )
         return cls(rows.mean(axis=0), np.cov(rows, rowvar=False), rows.shape[0], label)
 
     def to_arrays(self, prefix: str = "") -> dict[str, np.ndarray]:
         """The model as plain arrays (no objects), keys prefixed by ``prefix``."""
         return {
             f"{prefix}format_version": np.array(FORMAT_VERSION, dtype=np.int64),
-            f"{prefix}keys": np.array(KEYS),
+            f"{prefix}keys": np.array(self.keys),
             f"{prefix}mean": self.mean,
             f"{prefix}cov": self.cov,
             f"{prefix}n_samples": np.array(self.n_samples, dtype=np.int64),
@@ -197,14 +211,17 @@ class MeasurementModel:
                     f"{name}: measurement model format version {version}, " f"expected {FORMAT_VERSION}; rebuild it"
                 )
             keys = tuple(str(k) for k in np.asarray(arrays[f"{prefix}keys"]).ravel())
-            if keys != KEYS:
+            if keys not in MODEL_KEYS:
                 raise BodysizeError(f"{name}: measurement keys differ from this version's 26 keys")
-            return cls(
+            model = cls(
                 arrays[f"{prefix}mean"],
                 arrays[f"{prefix}cov"],
                 int(np.asarray(arrays[f"{prefix}n_samples"])),
                 str(np.asarray(arrays[f"{prefix}label"])),
             )
+            if model.keys != keys:
+                raise BodysizeError(f"{name}: {len(keys)} keys but a {model.n}-variable mean")
+            return model
         except BodysizeError as exc:
             msg = str(exc)
             raise BodysizeError(msg if msg.startswith(f"{name}:") else f"{name}: {msg}") from None
@@ -243,9 +260,9 @@ class MeasurementModel:
     def _given_indices(self, given_keys) -> np.ndarray:
         idx = []
         for k in given_keys:
-            if k not in INDEX:
-                raise BodysizeError(f"unknown measurement {k!r}; known: {', '.join(KEYS)}")
-            idx.append(INDEX[k])
+            if k not in self.index:
+                raise BodysizeError(f"unknown measurement {k!r}; known: {', '.join(self.keys)}")
+            idx.append(self.index[k])
         if len(set(idx)) != len(idx):
             raise BodysizeError("a measurement is given more than once")
         return np.array(sorted(idx), dtype=np.int64)
@@ -262,7 +279,7 @@ class MeasurementModel:
         """Cholesky factor of S_gg and S_gg^-1 S_gm for given indices ``g``."""
 
         def build():
-            m = np.setdiff1d(np.arange(N_KEYS), g)
+            m = np.setdiff1d(np.arange(self.n), g)
             if g.size == 0:
                 return None, m, np.zeros((0, m.size))
             factor = cho_factor(self.cov[np.ix_(g, g)])
@@ -329,30 +346,33 @@ class MeasurementModel:
 
     # ---------------------------------------------------------------- inference
     def plausibility(self, given: Mapping[str, float]) -> Plausibility:
-        """Plausibility of validated given values {key: mm} (see module docstring)."""
+        """Plausibility of validated given values {key: mm, weight kg} (see module docstring)."""
+        given = {k: v for k, v in given.items() if k in self.index}  # weight only if the model has it
         g = self._given_indices(given)
         if g.size == 0:
             return Plausibility(0.0, 0, 1.0, "typical")
         factor, _, _ = self._gaussian_parts(g)
-        delta = np.array([given[KEYS[i]] for i in g], dtype=np.float64) - self.mean[g]
+        delta = np.array([given[self.keys[i]] for i in g], dtype=np.float64) - self.mean[g]
         d2 = float(delta @ cho_solve(factor, delta))
         p = float(chi2.sf(d2, g.size))
         return Plausibility(d2, int(g.size), p, plausibility_label(p))
 
     def predict(self, given: Mapping[str, float], method: str = "gaussian") -> Prediction:
-        """All 26 measurements from the ``given`` ones ({key: mm}, validated).
+        """All the model's variables from the ``given`` ones ({key: mm, weight kg}, validated).
 
         Given values pass through unchanged with SD 0; with nothing given the
         prediction is the population mean.  When the affine prediction leaves
         ``keys.RANGES`` or contradicts the given values (``inputs.consistency_problems``)
         it is made at the body's overall scale instead (:meth:`_scaled_prediction`),
-        clipped to the ranges and put back in order (heights, girth pairs).
+        clipped to the ranges and put back in order (heights, girth pairs).  A
+        given weight that the model does not know (a 26-variable model) is
+        returned as an input but conditions nothing.
         """
         checked = check_values(dict(given))
-        pred = self.predictor(checked.keys(), method)
-        x_g = np.array([checked[KEYS[i]] for i in pred.given], dtype=np.float64)
+        pred = self.predictor([k for k in checked if k in self.index], method)
+        x_g = np.array([checked[self.keys[i]] for i in pred.given], dtype=np.float64)
         full = self.mean.copy()
-        sd = np.zeros(N_KEYS)
+        sd = np.zeros(self.n)
         full[pred.missing] = pred.intercept + x_g @ pred.coef
         full[pred.given] = x_g
         if not self._sensible(full, pred.missing):
@@ -360,27 +380,28 @@ class MeasurementModel:
             # predict at the body's scale, clip what is still outside (a downstream fit never
             # gets an impossible target; such inputs are flagged "very unusual") and put
             # clipped heights back in order.
-            full = np.clip(self._scaled_prediction(checked, pred, full), _RANGE_LO, _RANGE_HI)
+            full = np.clip(self._scaled_prediction(checked, pred, full), self._lo, self._hi)
             full = self._ordered_heights(full, pred.missing)
         full = self._ordered_girths(full, pred.missing)
         sd[pred.missing] = pred.sd
-        values = {k: float(v) for k, v in zip(KEYS, full)}
+        values = {k: float(v) for k, v in zip(self.keys, full)}
         values.update(checked)
+        sds = {k: float(v) for k, v in zip(self.keys, sd)}
+        order = [k for k in ALL_KEYS if k in values]
         return Prediction(
-            values=values,
-            sd={k: float(v) for k, v in zip(KEYS, sd)},
-            source={k: "input" if k in checked else "predicted" for k in KEYS},
+            values={k: values[k] for k in order},
+            sd={k: sds.get(k, 0.0) for k in order},
+            source={k: "input" if k in checked else "predicted" for k in order},
             plausibility=self.plausibility(checked),
             method=method,
         )
 
-    @staticmethod
-    def _sensible(full: np.ndarray, missing: np.ndarray) -> bool:
+    def _sensible(self, full: np.ndarray, missing: np.ndarray) -> bool:
         """True when predicted values stay in the physical ranges and the heights are in order."""
         from .inputs import consistency_problems
         from .keys import KIND
 
-        out = (full[missing] < _RANGE_LO[missing]) | (full[missing] > _RANGE_HI[missing])
+        out = (full[missing] < self._lo[missing]) | (full[missing] > self._hi[missing])
         heights = {k: full[i] for i, k in enumerate(KEYS) if KIND[k] == "height"}
         return not out.any() and not consistency_problems(heights)
 
@@ -391,18 +412,20 @@ class MeasurementModel:
         below the physical ranges (clipped, cervicale = acromion = 400).  With
         s the geometric mean ratio of the given heights and lengths to the
         population mean, the given values / s are predicted from and the result
-        is multiplied by s: the proportions of a typical body of that size.
-        Returns ``full`` unchanged when no height or length is given.
+        is multiplied by s: the proportions of a typical body of that size
+        (weight, a volume, by s^3).  Returns ``full`` unchanged when no height
+        or length is given.
         """
         from .keys import KIND
 
-        lin = [INDEX[k] for k in checked if KIND[k] in ("height", "length")]
+        lin = [INDEX[k] for k in checked if KIND.get(k) in ("height", "length")]
         if not lin:
             return full
         scale = float(np.exp(np.mean(np.log(np.array([checked[KEYS[i]] for i in lin]) / self.mean[lin]))))
-        x_g = np.array([checked[KEYS[i]] for i in pred.given], dtype=np.float64) / scale
+        power = np.array([3.0 if KIND[k] == "mass" else 1.0 for k in self.keys])
+        x_g = np.array([checked[self.keys[i]] for i in pred.given], dtype=np.float64) / scale ** power[pred.given]
         out = full.copy()
-        out[pred.missing] = scale * (pred.intercept + x_g @ pred.coef)
+        out[pred.missing] = scale ** power[pred.missing] * (pred.intercept + x_g @ pred.coef)
         return out
 
     def _ordered_heights(self, full: np.ndarray, missing: np.ndarray) -> np.ndarray:
@@ -489,16 +512,16 @@ class MeasurementModel:
         return out
 
     def predict_rows(self, given_keys, given_values, method: str = "gaussian") -> np.ndarray:
-        """Batch prediction: (n, |g|) mm for ``given_keys`` (in that order) -> (n, 26) mm.
+        """Batch prediction: (n, |g|) mm for ``given_keys`` (in that order) -> (n, p) (``self.keys`` order).
 
         No range checks (training/evaluation use); given columns are copied through.
         """
         given_keys = list(given_keys)
         x = np.asarray(given_values, dtype=np.float64).reshape(-1, len(given_keys))
         pred = self.predictor(given_keys, method)
-        order = [given_keys.index(KEYS[i]) for i in pred.given]
+        order = [given_keys.index(self.keys[i]) for i in pred.given]
         x_g = x[:, order]
-        out = np.empty((x.shape[0], N_KEYS))
+        out = np.empty((x.shape[0], self.n))
         out[:, pred.given] = x_g
         out[:, pred.missing] = pred.intercept + x_g @ pred.coef
         return out
@@ -536,13 +559,13 @@ def load_measurement_model(sex: str, source: str | Path = "ansur") -> Measuremen
 
 # -------------------------------------------------------------- text input/output
 def parse_settings(settings: list[str] | None) -> dict[str, float]:
-    """``["stature=1650", ...]`` -> validated {key: mm}; a bad item raises BodysizeError."""
+    """``["stature=1650", "weight=60", ...]`` -> validated {key: mm, weight kg}; a bad item raises BodysizeError."""
     given: dict[str, float] = {}
     for item in settings or []:
         key, sep, value = item.partition("=")
         key = key.strip()
         if not sep or not key:
-            raise BodysizeError(f"--set {item!r}: expected KEY=MILLIMETRES, e.g. stature=1650")
+            raise BodysizeError(f"--set {item!r}: expected KEY=MILLIMETRES (weight=KILOGRAMS), e.g. stature=1650")
         if key in given:
             raise BodysizeError(f"--set {key} is given more than once")
         given[key] = value.strip()
@@ -552,9 +575,9 @@ def parse_settings(settings: list[str] | None) -> dict[str, float]:
 def format_table(pred: Prediction) -> str:
     """Aligned text table of a prediction (one line per key, then plausibility)."""
     width = max(len(k) for k in KEYS)
-    lines = [f"{'measurement':<{width}}  {'value mm':>9}  {'sd mm':>7}  source"]
-    for k in KEYS:
-        lines.append(f"{k:<{width}}  {pred.values[k]:9.1f}  {pred.sd[k]:7.1f}  {pred.source[k]}")
+    lines = [f"{'measurement':<{width}}  {'value':>9}  {'sd':>7}  unit  source"]
+    for k in pred.values:
+        lines.append(f"{k:<{width}}  {pred.values[k]:9.1f}  {pred.sd[k]:7.1f}  {UNIT[k]:<4}  {pred.source[k]}")
     pl = pred.plausibility
     lines.append(f"plausibility: {pl.label} (d2 = {pl.d2:.2f} on {pl.dof} measurements, p = {pl.p:.3g})")
     return "\n".join(lines)

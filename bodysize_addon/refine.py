@@ -25,6 +25,12 @@ the smoothness energy is ``|z|^2``, and ``scipy.optimize.least_squares``
 ("trf") runs on the few unknowns ``z`` with an analytic Jacobian.  Further
 rounds re-locate the gauges on the refined body and, for keys whose tape moved,
 add ``A^-1 J^T`` at the new body to the basis.
+
+Body weight: a target ``"weight"`` (kg) with a ``density`` (kg/m^3) adds one
+residual ``sqrt(w) (density * V(x) - target) / MASS_SCALE_KG`` (dead zone like
+the others), ``V`` the enclosed volume of :mod:`.volume` with its analytic
+gradient pushed through the same reduced basis, and ``A^-1 dV/dx`` (a smooth
+inflation) as one more basis column.
 """
 
 from __future__ import annotations
@@ -56,6 +62,7 @@ from .keys import KEYS
 from .measure import locate
 from .meshio import check_vertices
 from .template import N_VERTICES, load_template
+from .volume import body_volume, body_volume_gradient
 
 GAMMA = 0.01  # paper's weight of the edge-difference energy (displacements in mm)
 GAMMA_BILAPLACIAN = 0.05  # thin-plate weight of energy="smooth"
@@ -71,6 +78,10 @@ HINGE_MARGIN_MM = 0.5  # the located buttock stays this much more posterior than
 HINGE_WEIGHT = 10.0
 Z_UP = np.array([0.0, 0.0, 1.0])
 GREEN_CACHE = 256  # scalar Green's functions of landmark vertices kept per template (~107 kB each)
+# A mass residual of 1 is this many kg: 0.1 kg ~ 1 mm, so 1 % of a 70 kg body weighs like a 7 mm miss
+# (a uniform 0.55 mm inflation of a 1.8 m^2 skin adds 1 kg).
+MASS_SCALE_KG = 0.1
+WEIGHT_KEY = "weight"
 
 
 # -- per-template set-up --------------------------------------------------------------------
@@ -387,20 +398,26 @@ class _RoundProblem:
     """One round's least-squares problem over the basis coefficients z (d = raw T z, mm).
 
     Residuals: weighted gauge misses (dead-zoned by ``band``), hinge violations,
-    and z itself (the smoothness energy is |z|^2 in this basis).
+    the body's mass (``mass``: None or {"target" kg, "sw", "slack" kg, "density"
+    kg/m^3}; in MASS_SCALE_KG units) and z itself (the smoothness energy is
+    |z|^2 in this basis).
     """
 
-    def __init__(self, terms, n_t, n_hinge, x0, raw, T, t, sw, band):
+    def __init__(self, terms, n_t, n_hinge, x0, raw, T, t, sw, band, mass=None):
         nb = raw.shape[1]
         self.terms, self.n_t, self.t, self.sw, self.band = terms, n_t, t, sw, band
-        P_all = sparse.vstack([tm.P for tm in terms]).tocsr()
+        self.x0, self.mass = x0, mass
+        self.rawT = raw @ T if mass is not None else None  # (3 * 13380, nz) mm per unit z
+        self.mcache = {}
+        P_all = sparse.vstack([tm.P for tm in terms]).tocsr() if terms else sparse.csr_matrix((0, N_VERTICES))
         self.p0 = P_all @ x0  # (Np, 3) metres
         self.Q = ((P_all @ raw.reshape(N_VERTICES, -1)).reshape(-1, nb)) @ T  # (3 Np, nz) mm per unit z
         self.n_rows = n_t + n_hinge
         # sparse row-summation pattern: the gradient entries of each term sum into its row
         self.rows_of = np.concatenate(
             [np.full(3 * (tm.sl.stop - tm.sl.start), tm.row) for tm in terms if tm.kind != "hinge"]
-        )
+            + [np.zeros(0, dtype=np.int64)]  # weight only: no gauge rows
+        ).astype(np.int64)
         self.gauge_pts = 3 * sum(tm.sl.stop - tm.sl.start for tm in terms if tm.kind != "hinge")
         self.hinges = [tm for tm in terms if tm.kind == "hinge"]
         self.cache = {}
@@ -433,27 +450,47 @@ class _RoundProblem:
         cache["z"], cache["out"] = z.copy(), (vals, jac)
         return vals, jac
 
+    def mass_at(self, z):
+        """(mass residual (1,) in MASS_SCALE_KG units before the dead zone, its gradient (1, nz))."""
+        mass, cache = self.mass, self.mcache
+        if cache.get("z") is not None and np.array_equal(cache["z"], z):
+            return cache["out"]
+        xz = self.x0 + 1e-3 * (self.rawT @ z).reshape(N_VERTICES, 3)
+        vol, grad = body_volume_gradient(xz)
+        k = mass["density"] / MASS_SCALE_KG
+        out = (np.array([k * vol - mass["target"] / MASS_SCALE_KG]), (1e-3 * k) * (grad.reshape(1, -1) @ self.rawT))
+        cache["z"], cache["out"] = z.copy(), out
+        return out
+
     def fun(self, z):
         n_t, wh = self.n_t, math.sqrt(HINGE_WEIGHT)
         vals = self.gauges_at(z)[0]
-        return np.concatenate(
-            [self.sw * _dead_zone(vals[:n_t] - self.t, self.band)[0], wh * np.maximum(vals[n_t:], 0.0), z]
-        )
+        parts = [self.sw * _dead_zone(vals[:n_t] - self.t, self.band)[0], wh * np.maximum(vals[n_t:], 0.0)]
+        if self.mass is not None:
+            slack = self.mass["slack"] / MASS_SCALE_KG
+            parts.append(self.mass["sw"] * _dead_zone(self.mass_at(z)[0], slack)[0])
+        return np.concatenate(parts + [z])
 
     def jac(self, z):
         n_t, wh = self.n_t, math.sqrt(HINGE_WEIGHT)
         vals, J = self.gauges_at(z)
         gate = np.r_[self.sw * _dead_zone(vals[:n_t] - self.t, self.band)[1], wh * (vals[n_t:] > 0.0)]
-        return np.vstack([gate[:, None] * J, np.eye(len(z))])
+        blocks = [gate[:, None] * J]
+        if self.mass is not None:
+            r, Jm = self.mass_at(z)
+            blocks.append(self.mass["sw"] * _dead_zone(r, self.mass["slack"] / MASS_SCALE_KG)[1][:, None] * Jm)
+        return np.vstack(blocks + [np.eye(len(z))])
 
 
-def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, slack=None):
+def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, slack=None, mass=None):
     """Displacements (13380, 3) mm minimising the energy over a growing basis of smoothed gradients.
 
     Every round re-locates the gauges on the current body (a moved nipple moves
     the chest tape) and stops once the re-located values agree with the fixed
     gauges' within ``tol_mm``; otherwise it adds A^-1 J^T of the disagreeing
     keys at the current body to the basis and re-solves from the initial body.
+    ``mass``: None or {"target" kg, "sw", "slack" kg, "density" kg/m^3}: one
+    more residual (the body's mass) and its inflation direction in the basis.
     """
     n_t = len(keys)
     landmark_only = refiner.energy == "smooth"
@@ -490,6 +527,10 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
         # later rounds only add directions for the keys still missing their targets
         t0 = time.perf_counter()
         fields = [_basis_field(g, x, landmark_only) for g, m in zip(gauges, miss) if m]
+        if mass is not None and rnd == 0:
+            # the smooth inflation A^-1 dV/dx: the volume's own direction (the mass is
+            # evaluated exactly on every body, so later rounds need no new one)
+            fields.append(({}, body_volume_gradient(x0)[1]))
         new = refiner.green(fields)
         stats["solve_s"] += time.perf_counter() - t0
         n_old = M.shape[0]  # columns whose smoothness products are known
@@ -514,7 +555,7 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
         c_pad = np.r_[c, np.zeros(nb - len(c))]
         z0 = T.T @ (M @ c_pad)  # previous solution in the new basis (exact: it lies in the span)
 
-        problem = _RoundProblem(terms, n_t, n_hinge, x0, raw, T, t, sw, band)
+        problem = _RoundProblem(terms, n_t, n_hinge, x0, raw, T, t, sw, band, mass)
 
         t0 = time.perf_counter()
         sol = least_squares(
@@ -535,6 +576,8 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
         c = T @ sol.x
         d = (raw @ c).reshape(N_VERTICES, 3)
         predicted = problem.gauges_at(sol.x)[0][:n_t]
+        if n_t == 0:  # weight only: the mass is exact on every body, one round is the answer
+            break
     return d, gauges
 
 
@@ -542,7 +585,8 @@ def objective(measured: dict, targets: dict, weights: dict | None = None, slack:
     """How far measured values {key: mm} are from ``targets``: sum_k w_k max(|m_k - t_k| - slack_k, 0)^2.
 
     The quantity refinement lowers (without the smoothness term); keys with
-    weight 0 (default weight 1, slack 0) do not count.  mm^2.
+    weight 0 (default weight 1, slack 0) do not count.  mm^2; a ``"weight"``
+    (kg, slack kg) counts in MASS_SCALE_KG units, as in the solve.
     """
     weights, slack = weights or {}, slack or {}
     total = 0.0
@@ -550,8 +594,35 @@ def objective(measured: dict, targets: dict, weights: dict | None = None, slack:
         w = float(weights.get(k, 1.0))
         if w > 0:
             e = max(abs(float(measured[k]) - float(t)) - float(slack.get(k, 0.0)), 0.0)
+            if k == WEIGHT_KEY:
+                e /= MASS_SCALE_KG
             total += w * e * e
     return total
+
+
+def _check_mass(targets: dict, weights: dict | None, slack: dict | None, density) -> dict | None:
+    """The weight target (kg) split off ``targets`` as _solve_reduced's ``mass`` argument, or None."""
+    if WEIGHT_KEY not in targets:
+        if weights and WEIGHT_KEY in weights:
+            raise BodysizeError("weight given without a target for 'weight'")
+        return None
+    target = float(targets[WEIGHT_KEY])
+    w = float((weights or {}).get(WEIGHT_KEY, 1.0))
+    band = float((slack or {}).get(WEIGHT_KEY, 0.0))
+    if not (math.isfinite(target) and target > 0):
+        raise BodysizeError("the weight target must be a positive finite number of kilograms")
+    if not (math.isfinite(w) and w >= 0):
+        raise BodysizeError("refinement weights must be finite and >= 0")
+    if not (math.isfinite(band) and band >= 0):
+        raise BodysizeError("the weight's refinement slack must be finite and >= 0 kg")
+    if density is None:
+        raise BodysizeError("a weight target needs the body density (kg/m^3)")
+    density = float(density)
+    if not (math.isfinite(density) and density > 0):
+        raise BodysizeError(f"body density {density!r} kg/m^3 must be positive and finite")
+    if w == 0:
+        return None
+    return {"target": target, "sw": math.sqrt(w), "slack": band, "density": density}
 
 
 def refine(
@@ -564,6 +635,7 @@ def refine(
     tol_mm: float = TOL_MM,
     slack: dict | None = None,
     info: dict | None = None,
+    density: float | None = None,
 ) -> np.ndarray:
     """Deform a body so that its measurements approach ``targets``.
 
@@ -577,6 +649,10 @@ def refine(
     ``measured`` ({key: mm} of all 26 on the returned body, tapes re-located
     there), ``kept_start`` (True when the start was returned) and
     ``kept_start_reason`` (why; "" otherwise).
+    targets may also hold "weight" (kg; its weight and slack in kg likewise),
+    which needs ``density`` (kg/m^3): the body's mass density * volume is pulled
+    onto it; ``measured`` then has "weight" too, and info ``mass_kg``,
+    ``residual_kg``.
     Returns the refined (13380, 3) float64 vertices, metres.
 
     Never worse than the start: the result is measured anew and, when its
@@ -584,6 +660,12 @@ def refine(
     degenerates, the body turns upside down), the start is returned.
     """
     x0 = check_vertices(vertices, "body to refine", upright=False)
+    if not isinstance(targets, dict):
+        raise BodysizeError("refinement targets must be a {key: mm} mapping")
+    mass = _check_mass(targets, weights, slack, density)
+    targets = {k: v for k, v in targets.items() if k != WEIGHT_KEY}
+    weights = None if weights is None else {k: v for k, v in weights.items() if k != WEIGHT_KEY}
+    slack = None if slack is None else {k: v for k, v in slack.items() if k != WEIGHT_KEY}
     keys, t, w = _check_targets(targets, weights)
     if energy not in ENERGIES:
         raise BodysizeError(f"unknown refinement energy {energy!r}; expected one of {', '.join(ENERGIES)}")
@@ -598,7 +680,9 @@ def refine(
             raise BodysizeError("refinement slack must be finite and >= 0 mm")
     all_gauges = locate(x0, upright=False)
     start_values = {k: g.evaluate(x0) for k, g in all_gauges.items()}
-    if not keys:
+    if mass is not None:
+        start_values[WEIGHT_KEY] = mass["density"] * body_volume(x0)
+    if not keys and mass is None:
         if info is not None:
             info.update(measured=start_values, kept_start=True)
         return x0.copy()
@@ -610,11 +694,16 @@ def refine(
     pulled = dict(zip(keys, t))
     kw = dict(zip(keys, w))
     ks = dict(zip(keys, band)) if band is not None else None
+    if mass is not None:  # the mass counts in the never-worse test like any target
+        pulled[WEIGHT_KEY], kw[WEIGHT_KEY] = mass["target"], mass["sw"] ** 2
+        ks = {**(ks or {}), WEIGHT_KEY: mass["slack"]}
     try:
-        d, gauges = _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, band)
+        d, gauges = _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, band, mass)
         out = x0 + 1e-3 * d
         located = locate(out, upright=False)  # checks the result is still a body with every tape section
         out_values = {k: g.evaluate(out) for k, g in located.items()}
+        if mass is not None:
+            out_values[WEIGHT_KEY] = mass["density"] * body_volume(out)
         kept = objective(out_values, pulled, kw, ks) > objective(start_values, pulled, kw, ks)
         reason = "the refined body was further from the targets" if kept else ""
     except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:  # BodysizeError is a ValueError
@@ -638,4 +727,7 @@ def refine(
             locate_s=stats["locate_s"] + t2 - t1,
             total_s=time.perf_counter() - start,
         )
+        if mass is not None:
+            info["mass_kg"] = out_values[WEIGHT_KEY]
+            info["residual_kg"] = info["mass_kg"] - mass["target"]
     return out

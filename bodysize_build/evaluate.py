@@ -269,12 +269,18 @@ def write_markdown(results: list[dict], path: Path, command: str) -> None:
                 vals = [r["figure4"][data][f"{m}:{k}"] for k in range(1, 11)]
                 lines.append(f"| {data} | {m} | " + " | ".join(f"{v:.1f}" for v in vals) + " |")
         lines.append("")
-    # keep the real-people section (bodysize_build.real_people evaluate --write-docs)
+    # sections other commands write into this file between their markers stay: the real-people
+    # section (bodysize_build.real_people evaluate --write-docs) and the weight section
+    # (scripts/weight_report.py), in that order
     old = path.read_text(encoding="utf-8") if path.is_file() else ""
+    kept = []
     begin, end = "<!-- real-people:begin -->", "<!-- real-people:end -->"
     if begin in old and end in old:
-        lines += ["", old[old.index(begin) : old.index(end) + len(end)]]
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+        kept.append(old[old.index(begin) : old.index(end) + len(end)])
+    start = old.find("<!-- weight_report:start")
+    if start >= 0:
+        kept.append(old[start:].rstrip("\n"))
+    path.write_text("\n".join(lines + [s for k in kept for s in ("", k)]) + "\n", encoding="utf-8")
 
 
 def plot_figure4(result: dict, path: Path) -> None:

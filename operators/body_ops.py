@@ -56,14 +56,16 @@ class BODYSIZE_OT_generate(bpy.types.Operator):
 
 
 class BODYSIZE_OT_measure_selected(bpy.types.Operator):
-    """Fill the panel with the 26 measurements of the active mesh (template topology, world space)"""
+    """Fill the panel with the 26 measurements and the weight of the active mesh (template topology, world space)"""
 
     bl_idname = "bodysize.measure_selected"
     bl_label = "Measure Selected"
     bl_options = {"REGISTER", "UNDO"}
 
     lock: BoolProperty(
-        name="Lock All", default=True, description="Lock all 26 measured values (otherwise keep the current locks)"
+        name="Lock All",
+        default=True,
+        description="Lock all 26 measured values and the weight (otherwise keep the current locks)",
     )
 
     def execute(self, context):
@@ -91,10 +93,16 @@ class BODYSIZE_OT_measure_selected(bpy.types.Operator):
         sex = obj[body_object.PROP].get("sex") if body_object.PROP in obj else None
         if sex not in SEXES:
             sex = None
+        try:  # the body's mass (kg): its enclosed volume x the fitted density of its (or the panel's) sex
+            from ..bodysize_addon.volume import body_volume, density
+
+            values["weight"] = density(sex or s.sex) * body_volume(v)
+        except BodysizeError:
+            pass  # no density file: the weight stays as it is
         # Measured values can fall outside the accepted input ranges only for a broken mesh.
         try:
-            for k, v in values.items():
-                check_value(k, v)
+            for k, value in values.items():
+                check_value(k, value)
         except BodysizeError as exc:
             self.report({"ERROR"}, f"{obj.name}: {exc}")
             return {"CANCELLED"}
@@ -104,8 +112,8 @@ class BODYSIZE_OT_measure_selected(bpy.types.Operator):
         properties.apply_values(s, keep, sex=sex, context=context, live=False)
         if not self.lock:  # the unlocked ones still show the measured values, not predictions
             with properties.Quiet():
-                for k, v in values.items():
-                    setattr(s, k, session.from_mm(v))
+                for k, value in values.items():
+                    setattr(s, k, session.from_core(k, value))
         self.report({"INFO"}, f"measured {obj.name}: stature {values['stature']:.0f} mm")
         return {"FINISHED"}
 

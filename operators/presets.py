@@ -13,7 +13,7 @@ import bpy
 from bl_operators.presets import AddPresetBase
 
 from .. import properties
-from ..bodysize_addon.keys import KEYS
+from ..bodysize_addon.keys import UNIT
 
 PRESET_SUBDIR = "bodysize"
 
@@ -39,12 +39,12 @@ class BODYSIZE_OT_preset_add(AddPresetBase, bpy.types.Operator):
         lines = [
             "import bpy",
             "s = bpy.context.scene.bodysize",
-            f"for k in {list(KEYS)!r}:",
+            f"for k in {list(properties.PANEL_KEYS)!r}:",
             "    setattr(s, k + '_lock', False)",
             f"s.sex = {s.sex!r}",
         ]
-        for k, mm in properties.locked_values(s).items():
-            lines.append(f"s.{k} = {mm / 1000.0!r}  # {mm:.1f} mm")
+        for k, v in properties.locked_values(s).items():
+            lines.append(f"s.{k} = {properties.from_core(k, v)!r}  # {v:.1f} {UNIT[k]}")
         with open(filepath, "w", encoding="utf-8") as fh:
             fh.write("\n".join(lines) + "\n")
 

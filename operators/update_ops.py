@@ -83,7 +83,11 @@ class BODYSIZE_OT_add_shape_key(bpy.types.Operator):
         try:
             body = session.generator(context, s.sex).generate(given, refine=self.refine)
             stored = obj.get(body_object.PROP)
-            stored = stored.to_dict().get("target") if hasattr(stored, "to_dict") else None
+            stored = stored.to_dict() if hasattr(stored, "to_dict") else {}
+            if "target" in stored:  # {key: mm}, and the stored weight (kg) when the body was weighed
+                stored = {**stored["target"], **({"weight": stored["weight"]["target"]} if "weight" in stored else {})}
+            else:
+                stored = None
             key = update.add_shape_key(obj, body.vertices, self.name or update.shape_key_name(given, stored))
         except BodysizeError as exc:
             self.report({"ERROR"}, str(exc))

@@ -70,6 +70,7 @@ class BODYSIZE_PT_main(_Sidebar, bpy.types.Panel):
         box.label(text=s.plausibility, icon=icon)
         if s.status:
             box.label(text=s.status, icon="ERROR")
+        _weight_row(context, layout.column(align=True), s)
         row = layout.row(align=True)
         row.scale_y = 1.4
         op = row.operator("bodysize.generate", icon="OUTLINER_OB_ARMATURE")
@@ -91,6 +92,29 @@ class BODYSIZE_PT_main(_Sidebar, bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("bodysize.reset", icon="LOOP_BACK")
         row.menu("BODYSIZE_MT_io", text="", icon="FILEBROWSER")
+
+
+_POUNDS_PER_KG = 1.0 / 0.45359237
+
+
+def _mass_text(context, kg: float) -> str:
+    """A mass in the scene's mass unit, kg or lb (units.to_string would pick cwt or tonnes)."""
+    us = context.scene.unit_settings
+    if us.system == "IMPERIAL":
+        return f"{kg * _POUNDS_PER_KG:.1f} lb"
+    return f"{kg:.1f} kg"
+
+
+def _weight_row(context, col, s) -> None:
+    """Lock, weight field (scene's mass unit) and, when predicted, its SD: like a measurement row."""
+    locked = s.weight_lock
+    row = col.row(align=True)
+    row.prop(s, "weight_lock", text="", icon="LOCKED" if locked else "UNLOCKED", emboss=False)
+    sub = row.row(align=True)
+    sub.active = locked
+    sub.prop(s, "weight")
+    if not locked:
+        row.label(text="\u00b1 " + _mass_text(context, s.weight_sd))
 
 
 def _group_panel(group: str, keys: list[str]):

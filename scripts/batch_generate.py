@@ -67,7 +67,9 @@ def parse_args(args: list[str]) -> argparse.Namespace:
         prog="batch_generate.py",
         description="One bodysize body per CSV row, exported with Blender's exporters. Arguments go after '--'.",
     )
-    parser.add_argument("--csv", required=True, type=Path, help="CSV with columns id, sex and measurement keys (mm)")
+    parser.add_argument(
+        "--csv", required=True, type=Path, help="CSV with columns id, sex and measurement keys (mm; weight kg)"
+    )
     parser.add_argument("--out-dir", required=True, type=Path, help="output directory (created if missing)")
     parser.add_argument("--format", default="glb", choices=sorted(FORMATS), help="export format (default glb)")
     parser.add_argument("--no-refine", action="store_true", help="skip the refinement step (faster, less exact)")

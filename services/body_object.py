@@ -88,13 +88,21 @@ def measurement_dict(body, sex: str | None = None) -> dict:
         "plausibility": {"p": float(pl.p), "d2": float(pl.d2), "dof": int(pl.dof), "label": str(pl.label)},
         "units": "mm",
     }
+    if "weight" in body.targets and "weight" in body.measured:  # kg: kept apart from the mm of the 26
+        d["weight"] = {
+            "target": float(body.targets["weight"]),
+            "source": str(body.source["weight"]),
+            "achieved": float(body.measured["weight"]),
+            "sd": float(body.sd.get("weight", 0.0)),
+            "units": "kg",
+        }
     if sex:
         d["sex"] = sex
     return d
 
 
 def store_measurements(obj: bpy.types.Object, body, sex: str | None = None) -> None:
-    """``obj["bodysize"]`` = {"sex", "target", "source", "achieved", "sd", "plausibility", "units"}."""
+    """``obj["bodysize"]`` = {"sex", "target", "source", "achieved", "sd", "plausibility", "units"[, "weight"]}."""
     obj[PROP] = measurement_dict(body, sex)
 
 

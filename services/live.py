@@ -11,7 +11,10 @@ A live reshape is the shape model without refinement and without measuring
 :meth:`Generator.body_from_values`), then :func:`.update.plan` /
 :func:`.update.apply` (mesh, shape keys, rig).  The work that can wait, the
 measurement set ``obj["bodysize"]`` (one measure) and the tape lines, is done
-once the values have been still for :data:`SETTLE_S` seconds.
+once the values have been still for :data:`SETTLE_S` seconds.  A locked
+weight (kg) conditions the prediction like any locked value; without
+refinement the body is not pulled onto it, so the stored mass is the decoded
+body's (Update Body refines it onto the weight).
 
 Without a window (``blender -b``, the ``bpy`` module) timers do not fire by
 themselves: :func:`flush` and :func:`settle_now` run what the timers would.
@@ -143,7 +146,11 @@ def settle_now() -> bool:
 
     pred = job["pred"]
     try:
-        measured = measure(update.rest_vertices(obj))
+        v = update.rest_vertices(obj)
+        measured = measure(v)
+        gen = session.generator(bpy.context, job["sex"])
+        if "weight" in pred.values and gen.density is not None:
+            measured["weight"] = gen.mass(v)  # kg: a locked weight conditioned the prediction
         body = SimpleNamespace(
             targets=dict(pred.values),
             source=dict(pred.source),

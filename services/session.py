@@ -19,7 +19,7 @@ from pathlib import Path
 import bpy
 
 from ..bodysize_addon.assets import default_model_path
-from ..bodysize_addon.keys import KEYS, SEXES
+from ..bodysize_addon.keys import EXTRA_KEYS, SEXES
 
 ADDON_ID = __package__.rpartition(".")[0]  # the extension's root package (bl_ext.<repo>.bodysize)
 DEFAULT = "DEFAULT"  # preference value meaning "the shipped model"
@@ -36,6 +36,16 @@ def to_mm(metres: float) -> float:
 
 def from_mm(mm: float) -> float:
     return float(mm) / 1000.0
+
+
+def to_core(key: str, value: float) -> float:
+    """A panel value (metres; weight kg) in the core's unit (mm; weight kg)."""
+    return round(float(value), 3) if key in EXTRA_KEYS else to_mm(value)
+
+
+def from_core(key: str, value: float) -> float:
+    """A core value (mm; weight kg) as the panel stores it (metres; weight kg)."""
+    return float(value) if key in EXTRA_KEYS else from_mm(value)
 
 
 def preferences(context=None):
@@ -128,12 +138,12 @@ def forget_models() -> None:
 
 
 def population_mean(sex: str) -> dict:
-    """{key: mm} mean and {key: mm} SD of the shipped ANSUR measurement model (property defaults)."""
+    """{key: mm} mean and {key: mm} SD of the shipped ANSUR measurement model (property defaults; weight kg)."""
     from ..bodysize_addon.recovery import load_measurement_model
 
     m = load_measurement_model(sex, "ansur")
     pred = m.predict({})
-    return {k: pred.values[k] for k in KEYS}, {k: pred.sd[k] for k in KEYS}
+    return dict(pred.values), dict(pred.sd)  # the 26 in KEYS order, then weight (kg)
 
 
 __all__ = [
@@ -142,6 +152,8 @@ __all__ = [
     "SEXES",
     "to_mm",
     "from_mm",
+    "to_core",
+    "from_core",
     "preferences",
     "user_dir",
     "models_dir",

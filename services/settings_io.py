@@ -3,15 +3,15 @@
 Pure Python (no ``bpy``): the operators and ``scripts/batch_generate.py``
 call it, and tests run it without Blender.
 
-JSON (:func:`write_json`) is ``{key: mm}`` of the locked keys, the file
+JSON (:func:`write_json`) is ``{key: mm}`` (``weight`` in kg) of the locked keys, the file
 ``python -m bodysize_addon generate --measurements`` reads; with
 ``include_predicted`` it is the ``predict`` format ``{key: {"value", "sd",
-"source"}}`` of all 26 (reading it back locks only the ``"source": "input"``
+"source"}}`` of all 26 and weight (reading it back locks only the ``"source": "input"``
 ones).  The sex is not written into the JSON, because the core reader rejects
 unknown keys; :func:`read_json` accepts an optional ``"sex"`` entry anyway.
 
 CSV (:func:`write_csv`) is a header and one row: ``sex``, then the keys
-(locked ones, or all 26 with ``include_predicted``), the column layout of the
+(locked ones, or all 26 and weight with ``include_predicted``), the column layout of the
 batch script's people CSV.  :func:`read_csv` takes the first data row of such a
 file; empty cells are not inputs.  :func:`read_table`, :func:`check_columns`
 and :func:`parse_row` are the pieces both readers share.  All readers are
@@ -33,7 +33,7 @@ from pathlib import Path
 
 from ..bodysize_addon import inputs
 from ..bodysize_addon.errors import BodysizeError
-from ..bodysize_addon.keys import KEYS
+from ..bodysize_addon.keys import ALL_KEYS
 
 __all__ = [
     "BodysizeError",
@@ -54,9 +54,10 @@ __all__ = [
 class MeasurementSet:
     """The panel's state as plain data.
 
-    values: {key: mm}, in ``KEYS`` order (the panel holds all 26: inputs and
-    predictions); locked: the keys that are the user's own inputs; sd:
-    {key: mm} the SD of each prediction (0 for inputs); sex: "female"/"male".
+    values: {key: mm; weight kg}, in ``ALL_KEYS`` order (the panel holds all 26
+    and weight: inputs and predictions); locked: the keys that are the user's
+    own inputs; sd: {key: mm; weight kg} the SD of each prediction (0 for
+    inputs); sex: "female"/"male".
     """
 
     sex: str
@@ -65,8 +66,8 @@ class MeasurementSet:
     sd: dict = field(default_factory=dict)
 
     def inputs(self) -> dict:
-        """{key: mm} of the locked keys, KEYS order."""
-        return {k: self.values[k] for k in KEYS if k in self.locked and k in self.values}
+        """{key: mm; weight kg} of the locked keys, ALL_KEYS order."""
+        return {k: self.values[k] for k in ALL_KEYS if k in self.locked and k in self.values}
 
 
 # ----------------------------------------------------------------------------- writing
@@ -94,7 +95,7 @@ def json_payload(mset: MeasurementSet, include_predicted: bool = False) -> dict:
             "sd": round(mset.sd.get(k, 0.0), 3),
             "source": "input" if k in mset.locked else "predicted",
         }
-        for k in KEYS
+        for k in ALL_KEYS
         if k in mset.values
     }
 
@@ -106,7 +107,7 @@ def write_json(path, mset: MeasurementSet, include_predicted: bool = False) -> N
 
 def write_csv(path, mset: MeasurementSet, include_predicted: bool = False) -> None:
     """Write ``sex`` and the values as a header line and one row (values to 0.001 mm)."""
-    values = {k: mset.values[k] for k in KEYS if k in mset.values} if include_predicted else mset.inputs()
+    values = {k: mset.values[k] for k in ALL_KEYS if k in mset.values} if include_predicted else mset.inputs()
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(["sex", *values])

@@ -145,5 +145,6 @@ def test_holdout_split_is_fixed_and_never_in_the_measurement_models(surveys):
         model = load_measurement_model(sex)
         # the committed model is the training rows' statistics, not all rows'
         assert model.n_samples == len(train)
-        np.testing.assert_allclose(model.mean, rows[train].mean(axis=0), atol=1e-9)
-        assert np.abs(model.mean - rows.mean(axis=0)).max() > 0.05
+        # the 26 measurements come first in the model (body weight, kg, is its 27th variable)
+        np.testing.assert_allclose(model.mean[: rows.shape[1]], rows[train].mean(axis=0), atol=1e-9)
+        assert np.abs(model.mean[: rows.shape[1]] - rows.mean(axis=0)).max() > 0.05

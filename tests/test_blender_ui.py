@@ -207,8 +207,11 @@ def test_panels_draw(settings):
     assert ("operator", "bodysize.export_body") in log and ("menu", "BODYSIZE_MT_object") in log
     props = {n for kind, n in log if kind == "prop"}
     assert set(KEYS) <= props and {f"{k}_lock" for k in KEYS} <= props
+    assert {"weight", "weight_lock"} <= props
     labels = [n for kind, n in log if kind == "label"]
-    assert sum(t.startswith("\u00b1 ") for t in labels) == len(KEYS) - 1  # an SD per predicted key
+    # an SD per predicted key: 25 lengths and the (unlocked) weight, in kg
+    assert sum(t.startswith("\u00b1 ") for t in labels) == len(KEYS)
+    assert sum(t.startswith("\u00b1 ") and t.endswith(" kg") for t in labels) == 1
     assert any("p = " in t for t in labels)
     assert ("operator", "bodysize.generate") in log and ("menu", "BODYSIZE_MT_presets") in log
 
@@ -282,6 +285,9 @@ def test_generated_object(body):
         assert props["source"][k] == "input" and props["target"][k] == v
         assert abs(props["achieved"][k] - v) < 2.0
     assert props["source"]["knee_height"] == "predicted"
+    # the weight (kg) apart from the 26 mm: predicted, the body's mass within the 2 kg band of it
+    w = props["weight"]
+    assert w["units"] == "kg" and w["source"] == "predicted" and abs(w["achieved"] - w["target"]) < 2.2
     # facing -Y: the toes reach much further in front (negative y) of the ankles than the heels behind
     ankle_y = co[(co[:, 2] > 0.08) & (co[:, 2] < 0.10), 1].mean()
     sole_y = co[co[:, 2] < 0.03, 1]
@@ -303,6 +309,8 @@ def test_measure_selected_gives_back_values(body, settings):
         assert abs(mm(settings, k) - v) < 2.0, k
     for k in achieved.keys():
         assert abs(mm(settings, k) - achieved[k]) < 0.5, k
+    # and the weight: the body's mass (volume x the female density), locked like the measurements
+    assert settings.weight_lock and settings.weight == pytest.approx(body["bodysize"]["weight"]["achieved"], abs=0.01)
 
 
 def test_tape_lines(body):
@@ -348,10 +356,49 @@ def test_json_and_csv_round_trip(settings, tmp_path):
     # with predicted values: all 26; JSON import keeps only the inputs locked
     path = tmp_path / "all.json"
     bpy.ops.bodysize.export_json(filepath=str(path), include_predicted=True)
-    assert len([k for k in json.loads(path.read_text()) if k != "plausibility"]) == 26
+    assert len([k for k in json.loads(path.read_text()) if k != "plausibility"]) == 27  # the 26 + weight
     bpy.ops.bodysize.reset()
     bpy.ops.bodysize.import_json(filepath=str(path))
     assert sum(getattr(settings, f"{k}_lock") for k in json.loads(path.read_text())) == 3
+
+
+def test_weight_field_in_kg_and_lb_round_trips(settings, tmp_path):
+    us = bpy.context.scene.unit_settings
+    prop = settings.bl_rna.properties["weight"]
+    assert prop.unit == "MASS"  # the field shows the scene's mass unit; the value is kg
+    set_inputs(settings, {"stature": 1750.0}, sex="male")
+    # unlocked: predicted from stature (ANSUR men of 1.75 m: ~82 kg, SD ~12 kg)
+    assert not settings.weight_lock and 70 < settings.weight < 92 and 8 < settings.weight_sd < 16
+    waist = mm(settings, "waist_girth")
+    try:
+        us.system, us.mass_unit = "IMPERIAL", "POUNDS"
+        settings.weight = bpy.utils.units.to_value("IMPERIAL", "MASS", "240 lb")  # what typing "240 lb" stores
+        assert settings.weight_lock and settings.weight == pytest.approx(108.862, abs=1e-3)  # kg inside
+        assert mm(settings, "waist_girth") > waist + 100  # 26 kg more on the same height: a bigger waist
+        assert "\u00b1" not in str(settings.weight_sd) and settings.weight_sd == 0.0
+        path = tmp_path / "w.json"
+        assert bpy.ops.bodysize.export_json(filepath=str(path)) == {"FINISHED"}
+        data = json.loads(path.read_text())
+        assert data == {"stature": 1750.0, "weight": pytest.approx(108.862, abs=1e-3)}  # files: kg
+        bpy.ops.bodysize.export_csv(filepath=str(tmp_path / "w.csv"))
+        us.system, us.mass_unit = "METRIC", "KILOGRAMS"
+        for fmt in ("json", "csv"):
+            set_inputs(settings, {"stature": 1600.0}, sex="male")
+            assert getattr(bpy.ops.bodysize, f"import_{fmt}")(filepath=str(tmp_path / f"w.{fmt}")) == {"FINISHED"}
+            assert settings.weight_lock and settings.weight == pytest.approx(108.862, abs=2e-3), fmt
+            assert abs(mm(settings, "stature") - 1750.0) < 1e-3
+        bad = tmp_path / "bad.csv"
+        for cell, says in (
+            ("heavy", "weight: 'heavy' is not a number (kilograms)"),
+            ("0", "weight: 0 kg must be positive"),
+            ("1e6", "outside the physical range 25-300 kg"),
+        ):
+            bad.write_text(f"sex,stature,weight\nmale,1700,{cell}\n")
+            with pytest.raises(RuntimeError, match=says.replace("(", r"\(").replace(")", r"\)")):
+                bpy.ops.bodysize.import_csv(filepath=str(bad))
+        assert settings.weight_lock and settings.weight == pytest.approx(108.862, abs=2e-3)  # unchanged
+    finally:
+        us.system, us.mass_unit = "METRIC", "KILOGRAMS"
 
 
 def test_bad_import_changes_nothing(settings, tmp_path):
@@ -455,7 +502,7 @@ def test_training_operator(ext, settings, tmp_path):
     gen = session.generator(bpy.context, "female")
     rng = np.random.default_rng(1)
     mm_model = session.measurement_model(bpy.context, "female")
-    samples = rng.multivariate_normal(mm_model.mean, mm_model.cov, size=10)
+    samples = rng.multivariate_normal(mm_model.mean, mm_model.cov, size=10)[:, :26]  # the 26 (weight is 27th)
     meshes = tmp_path / "meshes"
     meshes.mkdir()
     for i, values in enumerate(samples):

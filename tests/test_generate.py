@@ -44,9 +44,11 @@ def test_generate_hits_the_given_measurements_and_reports_everything(tmp_path, c
     assert v.shape == (13380, 3)
     assert abs(v[:, 2].min()) < 1e-9  # feet on the floor
     report = json.loads(rep.read_text())
-    assert list(report["measurements"]) == list(KEYS)
+    assert list(report["measurements"]) == list(KEYS) + ["weight"]  # weight predicted, in kg
     for k, m in report["measurements"].items():
-        if k in ("stature", "waist_girth", "hip_girth", "chest_girth"):
+        if k == "weight":
+            assert m["source"] == "predicted" and 2 < m["sd"] < 10 and abs(m["error"]) < 2.6, m  # 2 kg band
+        elif k in ("stature", "waist_girth", "hip_girth", "chest_girth"):
             assert m["source"] == "input" and abs(m["measured"] - m["target"]) < 2.0, (k, m)
         else:
             assert m["source"] == "predicted" and m["sd"] > 0

@@ -254,6 +254,20 @@ def test_settle_updates_measurement_set_and_tape_lines(body):
     new_top = max(p.co.z for p in tapes["stature"].data.splines[0].points)
     assert 0.015 < new_top - top < 0.045, (top, new_top)  # the stature tape went up with the body
     bpy.ops.bodysize.tape_lines(remove=True)
+    # a locked weight conditions the live prediction: 40 kg more at the same stature, a much bigger waist
+    waists = {}
+    for kg in (60.0, 100.0):
+        settings().weight = kg  # typing it locks it
+        live.flush()
+        assert live.settle_now()
+        props = obj["bodysize"].to_dict()
+        assert props["weight"]["source"] == "input" and props["weight"]["target"] == pytest.approx(kg)
+        waists[kg] = props["target"]["waist_girth"]
+        assert abs(props["achieved"]["waist_girth"] - waists[kg]) < 30.0  # unrefined
+    assert waists[100.0] - waists[60.0] > 150, waists
+    settings().weight_lock = False
+    live.flush()
+    live.settle_now()
 
 
 def test_update_body_refines_in_place(body):

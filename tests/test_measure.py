@@ -206,11 +206,12 @@ def test_cli_prints_json_and_rejects_a_bad_file(tmp_path, template, capsys, monk
     body = write_obj(tmp_path / "body.obj", template.vertices)
     assert cli.main(["measure", str(body), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert list(out) == list(KEYS)
-    assert out["stature"] == pytest.approx(1665.9, abs=1.0)
+    assert list(out) == [*KEYS, "volume_l"]  # weight (kg) only with --sex: whose density
+    assert out["stature"] == pytest.approx(1665.9, abs=1.0) and out["volume_l"] == pytest.approx(54.9, abs=0.1)
     assert cli.main(["measure", str(body)]) == 0
     table = capsys.readouterr().out.splitlines()
-    assert len(table) == 26 and table[0].split()[0] == "stature"
+    # the 26, the volume, and the mass with each sex's density
+    assert len(table) == 29 and table[0].split()[0] == "stature" and table[26].split()[0] == "volume"
     bad = tmp_path / "bad.obj"
     bad.write_text("v 0 0 0\nv 1 1 1\n")
     assert cli.main(["measure", str(bad), "--json"]) == 2

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from bodysize_addon import assets, cli, recovery
-from bodysize_addon.ansur import read_ansur, split_indices
+from bodysize_addon.ansur import holdout_split, read_ansur, read_ansur_survey, split_indices
 from bodysize_addon.errors import BodysizeError
 from bodysize_addon.keys import INDEX, KEYS, RANGES
 from bodysize_addon.recovery import (
@@ -256,15 +256,18 @@ def test_plausibility_thresholds():
 
 # -------------------------------------------------------------- model files
 @pytest.mark.parametrize("sex", ["female", "male"])
-def test_committed_ansur_models_are_small_current_and_pickle_free(ansur, sex):
+def test_committed_ansur_models_are_small_current_and_pickle_free(ansur_dir, sex):
     path = recovery.ansur_model_path(sex)
     assert path.stat().st_size <= 50_000
     with np.load(path, allow_pickle=False) as npz:
         assert int(npz["format_version"]) == recovery.FORMAT_VERSION
-        assert tuple(npz["keys"]) == KEYS
+        assert tuple(npz["keys"]) == KEYS + ("weight",)
     model = load_measurement_model(sex, "ansur")
-    rows = ansur[sex][1]  # the training 90 %: the held-out people are the test set
-    assert model.n_samples == len(rows)
+    # fitted on the training people only (the held-out 10 % stay out), weight last in kg
+    survey = read_ansur_survey(sex, ansur_dir)
+    train, test = holdout_split(sex)
+    rows = np.column_stack([survey.values, survey.weight_kg])[train]
+    assert model.n_samples == len(rows) == len(survey.values) - len(test)
     np.testing.assert_allclose(model.mean, rows.mean(axis=0), rtol=1e-12)
     np.testing.assert_allclose(model.cov, np.cov(rows, rowvar=False), rtol=1e-10)
 
@@ -336,8 +339,11 @@ def test_cli_json_shape(run):
     code, out, err = run("--sex", "female", "--set", "stature=1650", "--set", "waist_girth=720", "--json")
     assert code == 0 and err == ""
     data = json.loads(out)
-    assert list(data) == list(KEYS) + ["plausibility"]
+    assert list(data) == list(KEYS) + ["weight", "plausibility"]
     assert data["stature"] == {"value": 1650.0, "sd": 0.0, "source": "input"}
+    # weight (kg) is predicted like the others: a slim 1650 mm woman weighs ~50-65 kg, SD a few kg
+    assert data["weight"]["source"] == "predicted" and 45 < data["weight"]["value"] < 70
+    assert 2 < data["weight"]["sd"] < 8
     assert data["hip_girth"]["source"] == "predicted" and 850 < data["hip_girth"]["value"] < 1100
     assert set(data["plausibility"]) == {"d2", "dof", "p", "label"}
     assert data["plausibility"]["dof"] == 2 and data["plausibility"]["label"] == "typical"
@@ -347,7 +353,8 @@ def test_cli_table_and_methods(run):
     code, out, _ = run("--sex", "male", "--set", "stature=1800", "--method", "algorithm2")
     assert code == 0
     lines = out.splitlines()
-    assert len(lines) == 28 and all(any(line.startswith(k + " ") for line in lines) for k in KEYS)
+    assert len(lines) == 29 and all(any(line.startswith(k + " ") for line in lines) for k in KEYS + ("weight",))
+    assert any(line.startswith("weight ") and " kg " in line for line in lines)
     assert "plausibility: typical" in lines[-1]
 
 
@@ -364,6 +371,56 @@ def test_cli_bad_set_exits_2(run, item):
     code, out, err = run("--sex", "female", "--set", item)
     assert code == 2 and out == ""
     assert err.startswith("error: ") and len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    "value, says",
+    [
+        ("0", "0 kg must be positive"),
+        ("-5", "-5 kg must be positive"),
+        ("nan", "not a finite number"),
+        ("1e6", "outside the physical range 25-300 kg"),
+        ("heavy", "'heavy' is not a number (kilograms)"),
+    ],
+)
+def test_cli_bad_weight_exits_2_with_one_line(run, value, says):
+    code, out, err = run("--sex", "male", "--set", "stature=1750", "--set", f"weight={value}")
+    assert code == 2 and out == ""
+    assert err.startswith("error: weight: ") and says in err and len(err.splitlines()) == 1
+
+
+def test_given_weight_conditions_the_others_and_the_plausibility(run):
+    code, out, _ = run("--sex", "male", "--set", "stature=1750", "--set", "weight=110", "--json")
+    heavy = json.loads(out)
+    code2, out2, _ = run("--sex", "male", "--set", "stature=1750", "--set", "weight=65", "--json")
+    light = json.loads(out2)
+    assert code == code2 == 0
+    assert heavy["weight"] == {"value": 110.0, "sd": 0.0, "source": "input"}
+    # 45 kg more on the same height: a much larger waist (ANSUR: ~+250 mm), plausibility on 2 values
+    assert heavy["waist_girth"]["value"] - light["waist_girth"]["value"] > 150
+    assert heavy["plausibility"]["dof"] == 2
+
+
+def test_heldout_error_given_stature_and_weight(ansur_dir):
+    """The issue's table: stature + weight predicts the other 25 about as well as 4 torso girths (mm)."""
+    for sex, bound_s, bound_sw in (("female", 24.0, 15.5), ("male", 25.0, 15.5)):
+        survey = read_ansur_survey(sex, ansur_dir)
+        rows = np.column_stack([survey.values, survey.weight_kg])
+        train, test = holdout_split(sex)
+        model = MeasurementModel.fit(rows[train])
+        other = [i for i in range(26) if KEYS[i] != "stature"]
+        p1 = model.predict_rows(["stature"], rows[test][:, [0]])
+        p2 = model.predict_rows(["stature", "weight"], rows[test][:, [0, 26]])
+        e1 = np.abs(p1[:, other] - rows[test][:, other]).mean()
+        e2 = np.abs(p2[:, other] - rows[test][:, other]).mean()
+        assert e1 < bound_s and e2 < bound_sw and e2 < 0.7 * e1, (sex, e1, e2)
+
+
+def test_model_without_weight_passes_a_given_weight_through(female):
+    pred = female.predict({"stature": 1650, "weight": 60})
+    assert pred.values["weight"] == 60 and pred.source["weight"] == "input"
+    assert pred.plausibility.dof == 1  # the 26-variable model cannot judge the weight
+    assert pred.values == {**female.predict({"stature": 1650}).values, "weight": 60.0}
 
 
 def test_cli_repeated_key_exits_2(run):

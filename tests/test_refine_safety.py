@@ -28,7 +28,7 @@ def targets(body):
 
 
 def test_a_solve_that_makes_things_worse_returns_the_start(body, targets, monkeypatch):
-    def worse(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, band):
+    def worse(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, band, mass=None):
         d = np.zeros_like(x0)
         d[:, 0] = 8.0 * np.sin(40 * x0[:, 2])  # ripples of 8 mm: every girth goes up, away from nothing good
         d[:, 2] = -30.0 * x0[:, 2]  # the body shrinks 30 mm per metre: stature moves away from its target

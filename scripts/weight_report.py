@@ -1,0 +1,325 @@
+"""Body weight on ANSUR II: recovery table, body density fit, mass accuracy, weight targets.
+
+Every number of docs/results.md's weight section and docs/measurements.md's
+densities comes from one of these sub-commands (held-out people = the seeded
+10 % per sex of ``ansur.holdout_split``, never used for any fit):
+
+``table``        mean abs error of the non-given measurements, conditional Gaussian
+                 fitted on the training people, on the held-out people: stature,
+                 stature + weight, stature + chest + waist + hip, the same + weight.
+``bodies``       generate bodies from ANSUR people's 26 measurements (all given,
+                 refined, no weight term) and store their volumes in
+                 build/weight/bodies_{sex}_{split}.npz (slow: ~2-4 s a body).
+``fit-density``  density per sex = the kg/m^3 minimising sum |weight - density * volume|
+                 over the training bodies; writes assets/density.json.
+``mass``         held-out people: body mass (density * volume) vs true weight, next to a
+                 linear regression of weight on the 26 fitted on the training people; and
+                 the default generator (predicted weight term) from all 26.
+``hit``          held-out people given stature + weight (and + chest/waist/hip): body mass vs
+                 the given weight, given measurements' errors, the other 26 measured on the
+                 body vs the person, and generate's CPU time (process time: the machine is
+                 shared, wall time is not comparable) with and without the weight term.
+
+Usage: .venv/bin/python scripts/weight_report.py {table,bodies,fit-density,mass,hit} [options]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from bodysize_addon.ansur import holdout_split, read_ansur_survey  # noqa: E402
+from bodysize_addon.keys import KEYS, SEXES, WEIGHT  # noqa: E402
+from bodysize_addon.recovery import MeasurementModel  # noqa: E402
+
+BUILD = ROOT / "build" / "weight"
+DENSITY_JSON = ROOT / "assets" / "density.json"
+TABLE_CASES = [
+    ("stature", ["stature"]),
+    ("stature + weight", ["stature", WEIGHT]),
+    ("stature, chest, waist, hip girth", ["stature", "chest_girth", "waist_girth", "hip_girth"]),
+    ("the same + weight", ["stature", "chest_girth", "waist_girth", "hip_girth", WEIGHT]),
+]
+
+
+def people(sex: str, data_dir=None):
+    """(rows (n, 27): 26 mm + weight kg, subject ids (n,), train idx, test idx)."""
+    s = read_ansur_survey(sex, data_dir)
+    train, test = holdout_split(sex)
+    return np.column_stack([s.values, s.weight_kg]), s.subject_ids, train, test
+
+
+def subsample(idx: np.ndarray, n: int | None, seed: int) -> np.ndarray:
+    """The first n of a seeded permutation of the rows ``idx`` (all when n is None).
+
+    Nested: a smaller n is a prefix of a larger one, so a generation run stopped
+    early has made a random subset, and a rerun with a larger n resumes it.
+    """
+    perm = np.random.default_rng(seed).permutation(idx)
+    return perm if n is None else perm[:n]
+
+
+# ------------------------------------------------------------------------------ table
+def recovery_table(data_dir=None) -> str:
+    lines = ["| given | " + " | ".join(f"{s} mm" for s in SEXES) + " |", "|---|---:|---:|"]
+    cells = {}
+    for sex in SEXES:
+        rows, _, train, test = people(sex, data_dir)
+        model = MeasurementModel.fit(rows[train])
+        for name, given in TABLE_CASES:
+            g = [model.index[k] for k in given]
+            pred = model.predict_rows(given, rows[test][:, g])
+            other = [model.index[k] for k in KEYS if k not in given]  # the 26 minus the given ones
+            cells[(name, sex)] = np.abs(pred[:, other] - rows[test][:, other]).mean()
+        n_train, n_test = len(train), len(test)
+        cells[("n", sex)] = f"{n_train}/{n_test}"
+    for name, _ in TABLE_CASES:
+        lines.append(f"| {name} | " + " | ".join(f"{cells[(name, s)]:.1f}" for s in SEXES) + " |")
+    lines.append("")
+    lines.append("fitted on / tested on: " + ", ".join(f"{s} {cells[('n', s)]}" for s in SEXES))
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- bodies
+def bodies_path(sex: str, split: str) -> Path:
+    return BUILD / f"bodies_{sex}_{split}.npz"
+
+
+def generate_bodies(sex: str, split: str, n: int | None, seed: int, data_dir=None, log=print) -> Path:
+    """Bodies from all 26 measurements of ANSUR people (no weight term); their volumes saved.
+
+    Saves rows (subject row indices), ids, weight_kg, volume_m3, max_given_err_mm,
+    seconds; resumes from a partial file of the same (sex, split, n, seed).
+    """
+    from bodysize_addon.generate import Generator
+    from bodysize_addon.volume import body_volume
+
+    rows, ids, train, test = people(sex, data_dir)
+    idx = subsample(train if split == "train" else test, n, seed)
+    out = bodies_path(sex, split)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    done = {}
+    if out.is_file():
+        with np.load(out, allow_pickle=False) as f:
+            if set(f["rows"].tolist()) <= set(idx.tolist()):
+                done = {
+                    int(r): (float(v), float(e), float(t))
+                    for r, v, e, t in zip(f["rows"], f["volume_m3"], f["max_given_err_mm"], f["seconds"])
+                }
+    gen = Generator(sex, density=None)
+    t_all = time.perf_counter()
+    for i, r in enumerate(idx):
+        if int(r) in done:
+            continue
+        t0 = time.perf_counter()
+        body = gen.generate({k: float(rows[r, j]) for j, k in enumerate(KEYS)})
+        err = max(abs(body.measured[k] - body.targets[k]) for k in KEYS)
+        done[int(r)] = (body_volume(body.vertices), err, time.perf_counter() - t0)
+        if (i + 1) % 5 == 0 or i + 1 == len(idx):
+            _save_bodies(out, done, rows, ids)
+            log(f"{sex} {split}: {i + 1}/{len(idx)} bodies, {time.perf_counter() - t_all:.0f} s")
+    _save_bodies(out, done, rows, ids)
+    return out
+
+
+def _save_bodies(out: Path, done: dict, rows, ids) -> None:
+    r = np.array(sorted(done), dtype=np.int64)
+    vals = np.array([done[i] for i in r]).reshape(-1, 3)
+    tmp = out.with_name(out.name + ".tmp.npz")
+    np.savez(
+        tmp,
+        rows=r,
+        ids=ids[r],
+        weight_kg=rows[r, -1],
+        volume_m3=vals[:, 0],
+        max_given_err_mm=vals[:, 1],
+        seconds=vals[:, 2],
+    )
+    tmp.replace(out)
+
+
+def load_bodies(sex: str, split: str) -> dict:
+    path = bodies_path(sex, split)
+    if not path.is_file():
+        raise SystemExit(f"{path} missing: run `scripts/weight_report.py bodies --split {split}` first")
+    with np.load(path, allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}
+
+
+# ---------------------------------------------------------------------------- density
+def fit_density(weight_kg: np.ndarray, volume_m3: np.ndarray) -> float:
+    """kg/m^3 minimising sum |w - rho V|: the V-weighted median of the ratios w / V."""
+    ratio = weight_kg / volume_m3
+    order = np.argsort(ratio)
+    cum = np.cumsum(volume_m3[order])
+    return float(ratio[order][np.searchsorted(cum, 0.5 * cum[-1])])
+
+
+def write_densities(log=print) -> dict:
+    from bodysize_addon.assets import default_model_path
+
+    out = {
+        "about": "body density per sex (kg/m^3): mass = density * enclosed volume of the mesh; "
+        "fitted by `scripts/weight_report.py fit-density` on bodies generated from ANSUR II "
+        "training people's 26 measurements (refined), minimising the mean abs weight error"
+    }
+    for sex in SEXES:
+        b = load_bodies(sex, "train")
+        rho = fit_density(b["weight_kg"], b["volume_m3"])
+        err = rho * b["volume_m3"] - b["weight_kg"]
+        model = default_model_path(sex)
+        out[sex] = {
+            "density_kg_m3": round(rho, 2),
+            "n_bodies": int(len(err)),
+            "train_mean_abs_error_kg": round(float(np.abs(err).mean()), 3),
+            "train_mean_error_kg": round(float(err.mean()), 3),
+            "shape_model": f"{model.name} ({model.stat().st_size} bytes)" if model.is_file() else None,
+        }
+        log(
+            f"{sex}: density {rho:.1f} kg/m^3 on {len(err)} training bodies, "
+            f"mean abs error {np.abs(err).mean():.2f} kg"
+        )
+    tmp = DENSITY_JSON.with_name(DENSITY_JSON.name + ".tmp")
+    tmp.write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
+    tmp.replace(DENSITY_JSON)
+    return out
+
+
+# ------------------------------------------------------------------------------- mass
+def mass_report(data_dir=None, n_default: int | None = None, seed: int = 0) -> str:
+    """Held-out mass accuracy: density * volume of the all-26 bodies vs true weight, next to regressions."""
+    from bodysize_addon.volume import load_densities
+
+    rho = load_densities(DENSITY_JSON)
+    lines = [
+        "| sex | held-out bodies | body mass (density x volume) | default generator (predicted-weight term) "
+        "| linear regression on the 26 | mean weight |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for sex in SEXES:
+        rows, _, train, _ = people(sex, data_dir)
+        b = load_bodies(sex, "test")
+        truth = b["weight_kg"]
+        mass = rho[sex] * b["volume_m3"]
+        # linear regression of weight on the 26 = the 27-variable Gaussian's conditional mean
+        model = MeasurementModel.fit(rows[train])
+        reg = model.predict_rows(list(KEYS), rows[b["rows"]][:, :26])[:, -1]
+        if n_default == 0:  # the column costs a generate per person: skipped on request
+            d_txt = "not run"
+        else:
+            default = _default_generator_mass(sex, rows, b["rows"], n_default, seed)
+            d_txt = f"{np.abs(default[1] - rows[default[0], -1]).mean():.2f} kg (n={len(default[0])})"
+        lines.append(
+            f"| {sex} | {len(truth)} | {np.abs(mass - truth).mean():.2f} kg "
+            f"(bias {np.mean(mass - truth):+.2f}) | {d_txt} | {np.abs(reg - truth).mean():.2f} kg "
+            f"| {np.abs(model.mean[-1] - truth).mean():.2f} kg |"
+        )
+    return "\n".join(lines)
+
+
+def _default_generator_mass(sex, rows, idx, n, seed):
+    """(rows used, body masses kg) of the default Generator (with its predicted-weight term) from all 26."""
+    from bodysize_addon.generate import Generator
+
+    cache = BUILD / f"default_mass_{sex}.npz"
+    use = subsample(idx, n, seed)
+    if cache.is_file():
+        with np.load(cache, allow_pickle=False) as f:
+            if np.array_equal(f["rows"], use):
+                return f["rows"], f["mass_kg"]
+    gen = Generator(sex)
+    mass = np.array([gen.generate({k: float(rows[r, j]) for j, k in enumerate(KEYS)}).measured[WEIGHT] for r in use])
+    np.savez(cache, rows=use, mass_kg=mass)
+    return use, mass
+
+
+# -------------------------------------------------------------------------------- hit
+def hit_report(data_dir=None, n: int = 20, seed: int = 0) -> str:
+    """Held-out people given stature + weight (and + 4 torso keys): is the weight hit, how good are the others."""
+    from bodysize_addon.generate import Generator
+
+    lines = [
+        "| sex | given | n | max / mean abs(mass - weight) | same without the weight term "
+        "| max given-length error | other measurements on the body (mean abs) | without the weight term "
+        "| Gaussian's prediction of them | generate CPU s with / without weight term |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for sex in SEXES:
+        rows, _, train, test = people(sex, data_dir)
+        use = subsample(test, n, seed)
+        model = MeasurementModel.fit(rows[train])
+        gen = Generator(sex)
+        for name, given_keys in TABLE_CASES[1::2]:
+            rel, gerr, oerr, gauss, t_with, t_without = [], [], [], [], [], []
+            rel_without, oerr_without = [], []
+            for r in use:
+                given = {k: float(rows[r, model.index[k]]) for k in given_keys}
+                c0 = time.process_time()
+                body = gen.generate(given)
+                t_with.append(time.process_time() - c0)
+                rel.append(abs(body.measured[WEIGHT] - given[WEIGHT]) / given[WEIGHT])
+                gerr.append(max(abs(body.measured[k] - given[k]) for k in given_keys if k != WEIGHT))
+                other = [k for k in KEYS if k not in given_keys]
+                oerr.append(np.mean([abs(body.measured[k] - rows[r, model.index[k]]) for k in other]))
+                pred = model.predict(given)
+                gauss.append(np.mean([abs(pred.values[k] - rows[r, model.index[k]]) for k in other]))
+                # the same inputs, weight used for prediction but not as a refinement target
+                c0 = time.process_time()
+                b2 = gen.generate(given, refine_weight=False)
+                t_without.append(time.process_time() - c0)
+                rel_without.append(abs(b2.measured[WEIGHT] - given[WEIGHT]) / given[WEIGHT])
+                oerr_without.append(np.mean([abs(b2.measured[k] - rows[r, model.index[k]]) for k in other]))
+            lines.append(
+                f"| {sex} | {name} | {len(use)} | {100 * max(rel):.2f} / {100 * np.mean(rel):.2f} % "
+                f"| {100 * max(rel_without):.1f} / {100 * np.mean(rel_without):.1f} % "
+                f"| {max(gerr):.2f} mm | {np.mean(oerr):.1f} mm | {np.mean(oerr_without):.1f} mm "
+                f"| {np.mean(gauss):.1f} mm | {np.mean(t_with):.2f} / {np.mean(t_without):.2f} |"
+            )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    sub.add_parser("table", help="recovery table with and without weight (held-out people)")
+    b = sub.add_parser("bodies", help="generate ANSUR people's bodies from their 26 measurements")
+    b.add_argument("--split", choices=("train", "test"), required=True)
+    b.add_argument("--sex", choices=SEXES, action="append", help="default: both")
+    b.add_argument("--n", type=int, default=None, help="seeded subset of that many people (default: all)")
+    b.add_argument("--seed", type=int, default=0)
+    sub.add_parser("fit-density", help="fit the densities on the training bodies; write assets/density.json")
+    m = sub.add_parser("mass", help="held-out body mass vs true weight, with regression baselines")
+    m.add_argument(
+        "--n-default", type=int, default=60, help="held-out people for the default-generator column (0: skip it)"
+    )
+    h = sub.add_parser("hit", help="given weight: realised mass, given lengths, the other 26, time")
+    h.add_argument("--n", type=int, default=20, help="held-out people per sex (seeded subset)")
+    for p in (parser,):
+        p.add_argument("--data-dir", type=Path, default=None, help="folder of the ANSUR II CSVs")
+    args = parser.parse_args(argv)
+    if args.cmd == "table":
+        print(recovery_table(args.data_dir))
+    elif args.cmd == "bodies":
+        for sex in args.sex or SEXES:
+            print(
+                generate_bodies(sex, args.split, args.n, args.seed, args.data_dir, log=lambda s: print(s, flush=True))
+            )
+    elif args.cmd == "fit-density":
+        write_densities()
+    elif args.cmd == "mass":
+        print(mass_report(args.data_dir, args.n_default))
+    elif args.cmd == "hit":
+        print(hit_report(args.data_dir, args.n))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
