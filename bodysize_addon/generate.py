@@ -284,30 +284,52 @@ class Generator:
             def refined_body(start, key_weights):
                 # (refined vertices, their measured values incl. the mass, info) of one refine() call
                 info = {}
-                new = refine_body(start, dict(targets), key_weights, slack=rslack, info=info, density=self.density)
+                sub_t = {k: targets[k] for k in key_weights}
+                sub_s = {k: rslack[k] for k in key_weights}
+                new = refine_body(start, sub_t, key_weights, slack=sub_s, info=info, density=self.density)
                 new_measured = info.get("measured")
                 if new_measured is not None and with_mass:
                     new_measured = {**new_measured, WEIGHT: self.mass(new)}  # also when not a target
                 return new, new_measured, info
 
-            best = objective(measured, targets, weights, rslack)
-            # A measurement that takes a maximum or a most-posterior point can switch to another
-            # level as the body changes; then the tapes located on the refined body disagree with
-            # the ones refinement held fixed.  Refining again from the refined body (tapes
-            # re-located there) settles it: a second pass is rare and a third rarer still.
-            # refine() never returns a body further from the targets than its start, so each
-            # pass keeps or improves the best body.
-            for _ in range(1 + EXTRA_REFINE_PASSES):
-                miss = [k for k in rkeys if abs(measured[k] - pred.values[k]) > slack[k] + tol[k]]
-                if not miss:
-                    break
-                new, new_measured, info = refined_body(vertices, weights)
-                if new_measured is None or info.get("kept_start"):
-                    break  # no improvement possible from here
-                score = objective(new_measured, targets, weights, rslack)
-                if score >= best:
-                    break
-                vertices, measured, best = place_on_floor(new), new_measured, score
+            def passes(pass_keys, vertices, measured, keep=None):
+                # A measurement that takes a maximum or a most-posterior point can switch to another
+                # level as the body changes; then the tapes located on the refined body disagree with
+                # the ones refinement held fixed.  Refining again from the refined body (tapes
+                # re-located there) settles it: a second pass is rare and a third rarer still.
+                # refine() never returns a body further from the targets than its start, so each
+                # pass keeps or improves the best body.
+                kw = {k: weights[k] for k in pass_keys}
+                sub_t, sub_s = {k: targets[k] for k in pass_keys}, {k: rslack[k] for k in pass_keys}
+                best = objective(measured, sub_t, kw, sub_s)
+                for _ in range(1 + EXTRA_REFINE_PASSES):
+                    miss = [k for k in pass_keys if abs(measured[k] - pred.values[k]) > slack[k] + tol[k]]
+                    if not miss:
+                        break
+                    new, new_measured, info = refined_body(vertices, kw)
+                    if new_measured is None or info.get("kept_start"):
+                        break  # no improvement possible from here
+                    score = objective(new_measured, sub_t, kw, sub_s)
+                    if score >= best or (keep is not None and not keep(measured, new_measured)):
+                        break
+                    vertices, measured, best = place_on_floor(new), new_measured, score
+                return vertices, measured
+
+            # A predicted weight is derived from the other values: pulled on from the start, its
+            # term can hold a far-off body back while the tapes are still centimetres away and
+            # steer it into a poor one (the short wide woman of issue 9: neck 361 mm off).  It
+            # joins only once the 26 are refined, and only when the mass is outside its band.
+            late_weight = WEIGHT in rkeys and source[WEIGHT] != "input"
+            vertices, measured = passes([k for k in rkeys if not (late_weight and k == WEIGHT)], vertices, measured)
+            if late_weight:
+                given_now = {k: targets[k] for k in rkeys if source[k] == "input"}
+                hit_band = {k: REFINE_TOLERANCE_MM for k in given_now}
+
+                def no_given_worse(before, after):
+                    # a predicted weight never buys its mass with a given value
+                    return objective(after, given_now, slack=hit_band) <= objective(before, given_now, slack=hit_band)
+
+                vertices, measured = passes(rkeys, vertices, measured, keep=no_given_worse)
             given_targets = {k: targets[k] for k in rkeys if source[k] == "input"}
             warn_band = {
                 k: MISS_WARNING_WEIGHT * v if k == WEIGHT else MISS_WARNING_MM for k, v in given_targets.items()
@@ -315,7 +337,12 @@ class Generator:
             if objective(measured, given_targets, slack=warn_band) > 0:
                 # Far from the population the many predicted targets (0.5 each) can outvote a given
                 # one; a last pass with them nearly free is kept when it brings the given ones closer.
-                light = {k: GIVEN_WEIGHT if k in given_targets else GIVEN_ONLY_PREDICTED_WEIGHT for k in rkeys}
+                # (a predicted weight sits this pass out: its inflation direction only gets in the way)
+                light = {
+                    k: GIVEN_WEIGHT if k in given_targets else GIVEN_ONLY_PREDICTED_WEIGHT
+                    for k in rkeys
+                    if k in given_targets or k != WEIGHT
+                }
                 new, new_measured, info = refined_body(vertices, light)
                 if (
                     not info.get("kept_start")
