@@ -38,6 +38,7 @@ def _args():
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--rig", default="default", choices=("default", "game_engine", "none"))
     ap.add_argument("--sex", default="female", choices=("female", "male"))
+    ap.add_argument("--accuracy", action="store_true", help="also print the preview's distance to the exact body")
     return ap.parse_args(argv)
 
 
@@ -51,6 +52,33 @@ def _register():
     addon.module = PKG
     module.register()
     return module
+
+
+def _median_line(label: str, values: list) -> str:
+    if not values:
+        return f"  {label:42s}     (none)"
+    return f"  {label:42s} {statistics.median(values):7.1f} ms   (n {len(values)}, min {min(values):.1f}, max {max(values):.1f})"
+
+
+def _accuracy(gen_module, sex: str) -> None:
+    """Preview vs exact body: max and mean vertex distance (mm) for stature steps from an anchor."""
+    import numpy as np
+
+    Generator = gen_module.Generator
+    Preview = importlib.import_module(f"{PKG}.bodysize_addon.preview").Preview
+    gen = Generator(sex)
+    base = {"stature": 1700.0, "waist_girth": 800.0}
+    pv = Preview(gen)
+    pv.exact(base)
+    pv.body({**base, "stature": 1705.0})  # learns the stature column
+    print("preview accuracy (stature steps from an anchor at 1700 mm; max / mean vertex distance to the exact body)")
+    for step in (-50.0, -20.0, 20.0, 50.0):
+        given = {**base, "stature": 1700.0 + step}
+        x, _, exact = pv.body(given)
+        pred = gen.predict(given)
+        ex = gen.body_from_values(np.array([pred.values[k] for k in gen_module.KEYS]))
+        d = 1000 * np.linalg.norm(x - ex, axis=1)
+        print(f"  {step:+6.0f} mm   {d.max():6.3f} / {d.mean():6.3f} mm{'   (decoded exactly)' if exact else ''}")
 
 
 def main() -> int:
@@ -69,26 +97,37 @@ def main() -> int:
         pb.rotation_euler = (0.3, 0.0, 0.2)  # a posed body: the pose must survive, and costs nothing extra
     s.live = True
     s.stature = 1.69
-    live.flush()  # warm-up: the first call loads the rig asset and the template loops
-    walls, cpus, steps = [], [], []
+    live.flush()  # warm-up: the first call loads the rig asset and the template loops (an exact decode)
+    walls, cpus, steps, exact_walls, preview_walls = [], [], [], [], []
     for i in range(args.runs):
         t0, c0 = time.perf_counter(), time.thread_time()
-        s.stature = (1700.0 + 5.0 * (i % 7 + 1)) / 1000.0  # the update callback: predictions + live request
+        # a drag: small steps of the locked stature; every 10th run a jump of 120 mm (beyond the
+        # preview's trust region, so decoded exactly), then back
+        value = 1700.0 + 5.0 * (i % 7 + 1) + (120.0 if i % 10 == 9 else 0.0)
+        s.stature = value / 1000.0  # the update callback: predictions + live request
         callback = (time.perf_counter() - t0) * 1000
         timings = live.flush()  # the timer's work
-        walls.append((time.perf_counter() - t0) * 1000)
+        wall = (time.perf_counter() - t0) * 1000
+        walls.append(wall)
         cpus.append((time.thread_time() - c0) * 1000)
         if timings is None:
             print("live update failed:", s.status, file=sys.stderr)
             return 1
+        (exact_walls if timings["exact"] else preview_walls).append(wall)
         steps.append({**timings, "callback": callback})
+    t0 = time.perf_counter()
+    live.settle_now()  # the body at rest: exact decode (after a preview), measurement set, tape lines
+    settle = (time.perf_counter() - t0) * 1000
     med = statistics.median(walls)
     print(f"live update ({args.sex}, rig {args.rig}, {args.runs} runs, {os.cpu_count()} cores)")
     print(f"  median wall   {med:7.1f} ms   (min {min(walls):.1f}, max {max(walls):.1f})")
     print(f"  median CPU    {statistics.median(cpus):7.1f} ms   (this thread)")
+    print(_median_line("updates from a preview, wall", preview_walls))
+    print(_median_line("updates decoded exactly, wall", exact_walls))
+    print(f"  {'settle (exact body, measurement set)':42s} {settle:7.1f} ms")
     names = {
         "callback": "callback (panel predictions, request)",
-        "predict_decode": "shape model (predict, code, decode)",
+        "predict_decode": "shape model (predict + preview or decode)",
         "plan": "plan (topology check, placement, bones)",
         "mesh": "mesh write",
         "rig": "rig (edit-mode bone re-placement)",
@@ -98,6 +137,8 @@ def main() -> int:
         print(f"  {label:42s} {m:7.1f} ms  {100 * m / med:5.1f} %")
     if hasattr(os, "getloadavg"):
         print("  load average: " + " ".join(f"{x:.1f}" for x in os.getloadavg()))
+    if args.accuracy:
+        _accuracy(importlib.import_module(f"{PKG}.bodysize_addon.generate"), args.sex)
     module.unregister()
     return 0
 

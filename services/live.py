@@ -6,12 +6,14 @@ registers a one-shot ``bpy.app.timers`` callback; a burst of callbacks (a
 dragged field, a preset writing 26 values) therefore costs one reshape with
 the last values, run when Blender is idle again, and the UI never queues work.
 
-A live reshape is the shape model without refinement and without measuring
-(predict, code, decode: :meth:`Generator.predict` and
-:meth:`Generator.body_from_values`), then :func:`.update.plan` /
-:func:`.update.apply` (mesh, shape keys, rig).  The work that can wait, the
-measurement set ``obj["bodysize"]`` (one measure) and the tape lines, is done
-once the values have been still for :data:`SETTLE_S` seconds.  A locked
+A live reshape is the shape model without refinement and without measuring:
+a :class:`..bodysize_addon.preview.Preview` of the generator (the exact
+shape-model body where it must decode, its linearisation around the last
+exact body where a dragged value stays near it), then :func:`.update.plan` /
+:func:`.update.apply` (mesh, shape keys, rig).  The work that can wait is done
+once the values have been still for :data:`SETTLE_S` seconds: a previewed
+body is replaced by the exact one, then the measurement set
+``obj["bodysize"]`` (one measure) and the tape lines are brought up to date.  A locked
 weight (kg) conditions the prediction like any locked value; without
 refinement the body is not pulled onto it, so the stored mass is the decoded
 body's (Update Body refines it onto the weight).
@@ -23,13 +25,12 @@ themselves: :func:`flush` and :func:`settle_now` run what the timers would.
 from __future__ import annotations
 
 import time
+import weakref
 from types import SimpleNamespace
 
 import bpy
-import numpy as np
 
 from ..bodysize_addon.errors import BodysizeError
-from ..bodysize_addon.keys import KEYS
 from . import body_object, session, update
 
 SETTLE_S = 0.4  # s of stillness before the measurement set and tape lines are brought up to date
@@ -37,7 +38,8 @@ SETTLE_S = 0.4  # s of stillness before the measurement set and tape lines are b
 _pending: dict = {}  # the latest request: name, sex, given, done, t (perf_counter of the request)
 _settle: dict = {}  # the last reshaped body awaiting its measurement set: name, sex, pred, due
 _running = [False]
-last_timings: dict = {}  # ms of the last live reshape: request, predict_decode, plan, mesh, rig, total
+_previews = weakref.WeakKeyDictionary()  # Generator -> its Preview (dropped with the generator)
+last_timings: dict = {}  # ms of the last live reshape: request, predict_decode, plan, mesh, rig, total; exact 1.0 or 0.0 (a preview)
 
 
 def request(context, obj, sex: str, given: dict, done=None) -> bool:
@@ -95,8 +97,7 @@ def _reshape(req) -> str | None:
     try:
         t0 = time.perf_counter()
         gen = session.generator(bpy.context, req["sex"])
-        pred = gen.predict(req["given"])
-        vertices = gen.body_from_values(np.array([pred.values[k] for k in KEYS]))
+        vertices, pred, exact = preview(gen).body(req["given"])
         t1 = time.perf_counter()
         p = update.plan(obj, vertices, cached=True)
         t2 = time.perf_counter()
@@ -109,13 +110,16 @@ def _reshape(req) -> str | None:
     last_timings.update(
         request=(t0 - req["t"]) * 1000,
         predict_decode=(t1 - t0) * 1000,
+        exact=float(exact),
         plan=(t2 - t1) * 1000,
         mesh=steps.get("mesh", 0.0) * 1000,
         rig=steps.get("rig", 0.0) * 1000,
         total=(t3 - req["t"]) * 1000,
     )
     _settle.clear()
-    _settle.update(name=obj.name, sex=req["sex"], pred=pred, due=time.monotonic() + SETTLE_S)
+    _settle.update(
+        name=obj.name, sex=req["sex"], given=req["given"], pred=pred, exact=exact, due=time.monotonic() + SETTLE_S
+    )
     if not bpy.app.timers.is_registered(_settle_tick):
         bpy.app.timers.register(_settle_tick, first_interval=SETTLE_S)
     return None
@@ -146,6 +150,9 @@ def settle_now() -> bool:
 
     pred = job["pred"]
     try:
+        if not job["exact"]:  # the body at rest is the exact shape-model body, not its linearisation
+            vertices, pred = preview(session.generator(bpy.context, job["sex"])).exact(job["given"])
+            update.apply(update.plan(obj, vertices, cached=True))
         v = update.rest_vertices(obj)
         measured = measure(v)
         gen = session.generator(bpy.context, job["sex"])
@@ -163,6 +170,15 @@ def settle_now() -> bool:
     except BodysizeError:
         return False  # a body the measurer cannot read keeps its last measurement set
     return True
+
+
+def preview(gen):
+    """The live :class:`..bodysize_addon.preview.Preview` of a generator (one per generator)."""
+    from ..bodysize_addon.preview import Preview
+
+    if gen not in _previews:
+        _previews[gen] = Preview(gen)
+    return _previews[gen]
 
 
 def cancel() -> None:

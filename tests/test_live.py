@@ -270,6 +270,34 @@ def test_settle_updates_measurement_set_and_tape_lines(body):
     live.settle_now()
 
 
+def test_a_drag_is_previewed_and_settles_on_the_exact_body(body):
+    live, obj, s = svc("live"), body_obj(), settings()
+    keys = importlib.import_module(f"{PKG}.bodysize_addon.keys").KEYS
+    activate(obj)
+    s.live = True
+    exact = []
+    for mm in (1760, 1765, 1770, 1775, 1780, 1785):
+        s.stature = mm / 1000.0
+        exact.append(live.flush()["exact"])
+    # at most a re-anchor and the first stature step are decoded; the rest of the drag is previewed
+    assert exact[2:] == [0.0] * 4, exact
+    previewed = rest(obj)
+    assert live.settle_now()
+    settled = rest(obj)
+    props = obj["bodysize"].to_dict()
+    want = (
+        svc("session").generator(bpy.context, "female").body_from_values(np.array([props["target"][k] for k in keys]))
+    )
+
+    def centred(v):
+        return v - v.mean(axis=0)
+
+    assert np.abs(centred(settled) - centred(want)).max() < 1e-5  # at rest: the exact shape-model body
+    d = np.linalg.norm(centred(previewed) - centred(want), axis=1).max()
+    assert 0.0 < d < 5e-4, d  # the drag's last body was a preview, within 0.5 mm of it
+    s.live = False
+
+
 def test_update_body_refines_in_place(body):
     from bodysize_addon.measure import measure
     from bodysize_addon.rig import bone_positions, load_rig

@@ -1,0 +1,103 @@
+"""Fast preview bodies for live editing: the shape model linearised around an exactly decoded body.
+
+While a panel field is dragged, the shape model's exact body (predict, code,
+decode: ~110-250 ms, nearly all of it the decoder's rotation solve) is too
+slow to follow the mouse.  As a function of the given values ``g`` the body
+``x(g)`` is smooth, and near an exactly decoded *anchor* ``(g0, x0)`` it is
+``x0 + sum_k J_k (g_k - g0_k)``, ``J_k`` the (13380, 3) change per unit of key
+``k``.  A column ``J_k`` is learned from the first exact decode after ``k``
+changed (the secant); from then on a change of ``k`` costs a prediction and
+one multiply-add.  Measured on the female model (anchor stature 1700 mm,
+waist 800 mm; ``scripts/bench_live.py --accuracy``): stature +-20 mm is within
+0.02 mm of the exact body at every vertex, +-50 mm within 0.2 mm, +-100 mm
+within 0.8 mm.
+
+So a preview is used only within :data:`TRUST` of the anchor, with the same
+given keys and the same generator; anything else (another key set, a jump
+further than that, the first change of a key) is decoded exactly and
+becomes the new anchor.  :meth:`Preview.exact` decodes exactly for the body at
+rest (live mode calls it once the values have settled).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .keys import KEYS, UNIT
+
+TRUST = {"mm": 50.0, "kg": 5.0}  # largest step from the anchor a preview may take, per unit
+
+
+@dataclass
+class _Anchor:
+    given: dict  # {key: value} the exact body was decoded for
+    vertices: np.ndarray  # (13380, 3) float64 metres, on the floor
+    columns: dict = field(default_factory=dict)  # {key: (13380, 3) metres per unit of the key}
+
+
+class Preview:
+    """Preview bodies of one :class:`.generate.Generator` (the shape model without refinement).
+
+    ``body(given)`` -> (vertices (13380, 3) float64 metres on the floor,
+    recovery.Prediction, exact: bool).  Not thread-safe (one per generator,
+    used from Blender's main thread).
+    """
+
+    def __init__(self, generator):
+        self.generator = generator
+        self._anchor: _Anchor | None = None
+        self.exact_decodes = 0  # exact decodes done so far (a benchmark and test figure)
+
+    def reset(self) -> None:
+        """Forget the anchor (e.g. after the shape model changed)."""
+        self._anchor = None
+
+    def _decode(self, pred) -> np.ndarray:
+        self.exact_decodes += 1
+        return self.generator.body_from_values(np.array([pred.values[k] for k in KEYS]))
+
+    def exact(self, given: dict):
+        """(vertices, prediction) of the exact shape-model body for ``given``; it becomes the anchor.
+
+        Columns learned at the old anchor are kept when the given keys are the
+        same: the body is smooth, and a preview never strays further than
+        TRUST from its anchor.
+        """
+        gen = self.generator
+        pred = gen.predict(given)
+        given = {k: float(pred.values[k]) for k, s in pred.source.items() if s == "input"}
+        x = self._decode(pred)
+        old = self._anchor
+        columns = old.columns if old is not None and old.given.keys() == given.keys() else {}
+        self._anchor = _Anchor(given, x, columns)
+        return x, pred
+
+    def body(self, given: dict):
+        """(vertices, prediction, exact) for ``given`` ({key: mm, weight: kg}), a preview where it can."""
+        gen = self.generator
+        pred = gen.predict(given)
+        given = {k: float(pred.values[k]) for k, s in pred.source.items() if s == "input"}
+        a = self._anchor
+        if a is None or a.given.keys() != given.keys():
+            x, _ = self.exact(given)
+            return x, pred, True
+        step = {k: given[k] - a.given[k] for k in given if given[k] != a.given[k]}
+        if any(abs(d) > TRUST[UNIT[k]] for k, d in step.items()):
+            x, _ = self.exact(given)
+            return x, pred, True
+        unknown = [k for k in step if k not in a.columns]
+        if len(unknown) == 1:
+            # the first change of this key: decode exactly and learn its column from it
+            k = unknown[0]
+            x = self._decode(pred)
+            known = a.vertices + sum((a.columns[j] * d for j, d in step.items() if j != k), np.zeros_like(x))
+            a.columns[k] = (x - known) / step[k]
+            return x, pred, True
+        if unknown:
+            x, _ = self.exact(given)
+            return x, pred, True
+        x = a.vertices + sum((a.columns[k] * d for k, d in step.items()), np.zeros_like(a.vertices))
+        x[:, 2] -= x[:, 2].min()  # the anchor and the columns are on the floor; keep the sum there exactly
+        return x, pred, not step

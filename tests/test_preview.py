@@ -1,0 +1,76 @@
+"""The live preview: the shape model linearised around an exactly decoded body (bodysize_addon.preview)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bodysize_addon.assets import default_model_path
+from bodysize_addon.generate import Generator
+from bodysize_addon.keys import KEYS
+from bodysize_addon.preview import TRUST, Preview
+
+BASE = {"stature": 1700.0, "waist_girth": 800.0}
+
+
+@pytest.fixture(scope="module")
+def gen():
+    if not default_model_path("female").is_file():
+        pytest.fail("assets/models/female.npz missing: run `make model`")
+    return Generator("female")
+
+
+def exact_body(gen, given):
+    pred = gen.predict(given)
+    return gen.body_from_values(np.array([pred.values[k] for k in KEYS]))
+
+
+def test_previews_stay_near_the_exact_body_and_decode_only_when_needed(gen):
+    pv = Preview(gen)
+    x, _ = pv.exact(BASE)
+    assert pv.exact_decodes == 1 and np.array_equal(x, exact_body(gen, BASE))
+    _, _, exact = pv.body({**BASE, "stature": 1705.0})  # the first stature step learns its column
+    assert exact and pv.exact_decodes == 2
+    for step, tol_mm in ((-40.0, 0.3), (15.0, 0.05), (45.0, 0.3)):
+        given = {**BASE, "stature": 1700.0 + step}
+        x, pred, exact = pv.body(given)
+        assert not exact and pv.exact_decodes == 2
+        assert pred.values["stature"] == given["stature"]
+        err = 1000 * np.linalg.norm(x - exact_body(gen, given), axis=1).max()
+        assert 0.0 < err < tol_mm, (step, err)
+        assert abs(x[:, 2].min()) < 1e-12  # on the floor
+    # two keys: the waist's first step decodes, then both combine
+    pv.body({**BASE, "waist_girth": 810.0})
+    assert pv.exact_decodes == 3
+    given = {"stature": 1730.0, "waist_girth": 830.0}
+    x, _, exact = pv.body(given)
+    assert not exact and 1000 * np.linalg.norm(x - exact_body(gen, given), axis=1).max() < 0.3
+
+
+def test_jumps_and_new_key_sets_are_decoded_exactly(gen):
+    pv = Preview(gen)
+    pv.exact(BASE)
+    pv.body({**BASE, "stature": 1710.0})
+    n = pv.exact_decodes
+    far = {**BASE, "stature": 1700.0 + TRUST["mm"] + 10.0}
+    x, _, exact = pv.body(far)
+    assert exact and pv.exact_decodes == n + 1 and np.allclose(x, exact_body(gen, far))
+    # the jump re-anchored there and kept the stature column: a small step is a preview again
+    _, _, exact = pv.body({**far, "stature": far["stature"] + 5.0})
+    assert not exact and pv.exact_decodes == n + 1
+    other = {**BASE, "hip_girth": 1000.0}  # another set of given keys: a new anchor
+    x, _, exact = pv.body(other)
+    assert exact and np.allclose(x, exact_body(gen, other))
+    pv.reset()
+    _, _, exact = pv.body(other)
+    assert exact
+
+
+def test_bad_values_get_the_generators_errors(gen):
+    from bodysize_addon.errors import BodysizeError
+
+    pv = Preview(gen)
+    with pytest.raises(BodysizeError, match="stature"):
+        pv.body({"stature": -3.0})
+    with pytest.raises(BodysizeError, match="unknown measurement"):
+        pv.body({"statue": 1700.0})
