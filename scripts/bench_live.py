@@ -6,8 +6,12 @@ The extension is loaded from this checkout and registered; a body is generated
 (the default rig, one forearm bone posed), *Live* is switched on, and each run
 sets the locked stature to a new value (the update callback: panel
 predictions + the live request) and then runs the coalescing timer's work
-(:func:`services.live.flush`: predict + shape model + decode, plan, mesh write,
-rig re-placement).  Without a window Blender's timers do not fire on their own,
+(:func:`services.live.flush`: predict + a preview or an exact decode, plan,
+mesh write, rig re-placement).  The runs are a drag in 5 mm steps with a
+120 mm jump every 10th run (and back): the jumps and the first step are
+decoded exactly, the rest are previews; both are reported, and the settle
+step (exact body, measurement set) once at the end.  ``--accuracy`` prints the
+preview's distance to the exact body for stature steps of +-20 and +-50 mm.  Without a window Blender's timers do not fire on their own,
 so the script calls what the timer calls.
 
 Prints the median of ``--runs`` wall times (ms), the median thread CPU time
