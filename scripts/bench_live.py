@@ -34,6 +34,7 @@ import bpy
 
 ROOT = Path(__file__).resolve().parent.parent
 PKG = "bodysize_bench_live"
+sys.path.insert(0, str(ROOT))
 
 
 def _args():
@@ -47,15 +48,9 @@ def _args():
 
 
 def _register():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    spec = importlib.util.spec_from_file_location(PKG, ROOT / "__init__.py", submodule_search_locations=[str(ROOT)])
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[PKG] = module
-    spec.loader.exec_module(module)
-    addon = bpy.context.preferences.addons.new()
-    addon.module = PKG
-    module.register()
-    return module
+    from bodysize_build import checkout_extension
+
+    return checkout_extension.register(PKG)[0]
 
 
 def _median_line(label: str, values: list) -> str:

@@ -36,6 +36,8 @@ if "bpy" not in sys.modules:  # must be set before bpy starts; else the user dir
 
 import bpy  # noqa: E402
 
+from bodysize_build import checkout_extension  # noqa: E402
+
 GIVEN = {"stature": 1720.0, "chest_girth": 960.0, "hip_girth": 1010.0}
 POSED = "lowerarm01.L"
 QUAT = (0.8, 0.6, 0.0, 0.0)
@@ -43,19 +45,9 @@ QUAT = (0.8, 0.6, 0.0, 0.0)
 
 @pytest.fixture(scope="module")
 def ext():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    spec = importlib.util.spec_from_file_location(PKG, ROOT / "__init__.py", submodule_search_locations=[str(ROOT)])
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[PKG] = module
-    spec.loader.exec_module(module)
-    addon = bpy.context.preferences.addons.new()
-    addon.module = PKG
-    module.register()
+    module, addon = checkout_extension.register(PKG)
     yield module
-    module.unregister()
-    bpy.context.preferences.addons.remove(addon)
-    for name in [m for m in sys.modules if m == PKG or m.startswith(PKG + ".")]:
-        del sys.modules[name]
+    checkout_extension.unregister(module, addon)
     shutil.rmtree(_USER, ignore_errors=True)
     if _OLD_USER_ENV is None:
         os.environ.pop("BLENDER_USER_RESOURCES", None)
