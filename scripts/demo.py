@@ -77,26 +77,9 @@ def main(argv=None) -> int:
                 else:
                     lines.append(dict(points=p, closed=c.closed, color=(0.8, 0.1, 0.1), width=0.004))
         regions = load_regions()
-        palette = np.array(
-            [
-                [0.85, 0.75, 0.3],
-                [0.25, 0.45, 0.8],
-                [0.85, 0.35, 0.3],
-                [0.3, 0.65, 0.35],
-                [0.6, 0.35, 0.75],
-                [0.6, 0.35, 0.75],
-                [0.9, 0.55, 0.2],
-                [0.9, 0.55, 0.2],
-                [0.2, 0.7, 0.7],
-                [0.2, 0.7, 0.7],
-                [0.75, 0.35, 0.55],
-                [0.75, 0.35, 0.55],
-                [0.45, 0.35, 0.25],
-                [0.45, 0.35, 0.25],
-                [0.55, 0.65, 0.25],
-                [0.55, 0.65, 0.25],
-            ]
-        )
+        from render_bodies import PALETTE  # one colour per region, as in the region pictures
+
+        palette = np.array(PALETTE)
         colours = regions.weights @ palette
         png = render.render(
             args.png or out / f"{args.sex}.png",
