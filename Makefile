@@ -10,12 +10,14 @@ ANNY := anny==0.6.2
 # targets) -> 1,008 train / 112 test.
 POP_N := 1120
 POP_SEED := 2017
-# The population fitted to ANSUR II people (issue 9): the first FIT_N training people per sex
-# fitted with MakeHuman weights (committed in bodysize_build/data/fitted_*.npz, rebuilt by
-# `make fitted`).  `make model-fitted` trains on it into build/models_fitted/; it is not the
-# default yet: trained on it alone, extreme valid inputs extrapolate worse than on the
-# synthetic population (docs/results.md, real-people section).
+# The population fitted to ANSUR II people (issue 9): training people fitted with MakeHuman
+# weights (committed in bodysize_build/data/fitted_*.npz, rebuilt by `make fitted`).  The
+# default models train on the synthetic population plus the first MIX_FIT_N fitted people
+# (real people's measurement combinations; the synthetic bodies keep extreme valid inputs
+# reachable).  `make model-fitted` trains on the first FIT_N fitted people alone into
+# build/models_fitted/ (docs/results.md, real-people section).
 FIT_N := 300
+MIX_FIT_N := 500
 MODELS := assets/models/female.npz assets/models/male.npz
 # What a default model depends on: the population synthesis (build tools) and the run-time
 # code that measures, encodes and fits it.
@@ -27,6 +29,7 @@ MODEL_SOURCES := bodysize_build/population.py \
 .PHONY: venv demo lint test fuzz model model-fitted evaluate bench template clean wheels extension test45 fitted real-people sweep
 # keep the populations: evaluate and bench reuse them
 .SECONDARY: build/population_female.npz build/population_male.npz \
+	build/population_mix_female.npz build/population_mix_male.npz \
 	build/population_fitted_female.npz build/population_fitted_male.npz
 
 venv: $(VENV)/.installed
@@ -49,7 +52,11 @@ build/population_fitted_%.npz: $(VENV)/.installed bodysize_build/data/fitted_%.n
 	@mkdir -p $(@D)
 	$(PY) -m bodysize_build.real_people population --sex $* --n $(FIT_N) --out $@
 
-assets/models/%.npz: build/population_%.npz $(MODEL_SOURCES)
+build/population_mix_%.npz: build/population_%.npz bodysize_build/data/fitted_%.npz bodysize_build/fit_people.py \
+	  bodysize_build/real_people.py
+	$(PY) -m bodysize_build.real_people population --sex $* --n $(MIX_FIT_N) --with $< --out $@
+
+assets/models/%.npz: build/population_mix_%.npz $(MODEL_SOURCES)
 	$(PY) -m bodysize_addon train --sex $* --population $< --out $@
 
 model-fitted: build/models_fitted/female.npz build/models_fitted/male.npz

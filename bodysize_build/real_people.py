@@ -6,6 +6,8 @@ Commands (``python -m bodysize_build.real_people COMMAND``):
   N fitted training people (:mod:`.fit_people`, committed in
   ``bodysize_build/data/fitted_S.npz``) as a population file, same format as
   ``python -m bodysize_addon population`` writes, for ``train --population``.
+  With ``--with build/population_S.npz`` the synthetic bodies come first: the
+  default models' training population (``make model``).
 * ``evaluate [--sex S] [--n N] [--model PATH] [--write-docs]``: on the
   held-out ANSUR II people (:func:`bodysize_addon.ansur.holdout_split`), all
   26 given: the shape model alone (no refinement) and refined -- mean/max
@@ -44,16 +46,46 @@ def _say(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def build_population(sex: str, n: int | None, out, fits_path=None) -> Path:
-    """Write the first ``n`` fitted people of ``sex`` as a population npz; returns the path."""
-    from bodysize_build.population import save_population
+def build_population(sex: str, n: int | None, out, fits_path=None, with_population=None) -> Path:
+    """Write the first ``n`` fitted people of ``sex`` as a population npz; returns the path.
+
+    ``with_population``: a population file of the same sex (the synthetic one)
+    whose bodies come first, its seed kept; modifier columns missing on one
+    side are 0 there (MakeHuman's neutral value).
+    """
+    from bodysize_build.population import Population, load_population, save_population
 
     from .fit_people import default_path, fitted_population, load_fits
 
     fits = load_fits(fits_path or default_path(sex))
     if n and n > len(fits.params):
         raise BodysizeError(f"only {len(fits.params)} fitted {sex} people in the file, {n} asked")
+    first = None
+    if with_population is not None:
+        first = load_population(with_population)
+        if first.sex != sex:
+            raise BodysizeError(f"{with_population}: population is {first.sex}, but --sex {sex} was asked")
     pop = fitted_population(fits, n, _say)
+    if first is not None:
+        if tuple(first.joint_names) != tuple(pop.joint_names):
+            raise BodysizeError(f"{with_population}: other joints than the fitted people's")
+        names = list(first.param_names) + [k for k in pop.param_names if k not in first.param_names]
+
+        def columns(p):
+            out = np.zeros((len(p), len(names)), np.float32)
+            out[:, [names.index(k) for k in p.param_names]] = p.params
+            return out
+
+        pop = Population(
+            vertices=np.concatenate([first.vertices, pop.vertices]).astype(np.float32),
+            params=np.concatenate([columns(first), columns(pop)]),
+            param_names=tuple(names),
+            sex=sex,
+            seed=first.seed,
+            ages=np.concatenate([first.ages, pop.ages]).astype(np.float32),
+            joint_names=tuple(first.joint_names),
+            joints=np.concatenate([first.joints, pop.joints]).astype(np.float32),
+        )
     return save_population(pop, out)
 
 
@@ -161,6 +193,10 @@ def markdown(results: list[dict], command: str, baseline: list[dict] | None = No
         " population (`bodysize_build/fit_people.py`) or for the measurement models. Bodies are made by"
         " `Generator.generate` with the default shape model and the ANSUR measurement model.",
         "",
+        "Shape models trained on: "
+        + ", ".join(f"{r['sex']} `{r['model'] or '?'}`" for r in results)
+        + " (`make model`: the synthetic population plus 500 fitted ANSUR II training people per sex).",
+        "",
         "| held-out ANSUR II people | female | male | target |",
         "|---|---:|---:|---|",
     ]
@@ -209,8 +245,8 @@ def markdown(results: list[dict], command: str, baseline: list[dict] | None = No
         base = {r["sex"]: r for r in baseline}
         f_, m_ = (base.get(s_) for s_ in SEXES)
         lines += [
-            f"Before (the shape models trained on 1,008 synthetic bodies per sex, `make model` before issue 9),"
-            f" same first held-out people, no refinement: mean abs error "
+            f"Before (the shape models trained on 1,008 synthetic bodies per sex alone, the default until"
+            f" 2026-12-16), same held-out people, no refinement: mean abs error "
             f"{f_['plain']['mean']:.2f} mm (F, n = {f_['n']}) / {m_['plain']['mean']:.2f} mm (M, n = {m_['n']}),"
             f" max {f_['plain']['max']:.0f} / {m_['plain']['max']:.0f} mm; measured with today's definitions"
             f" (`{baseline_command}`).",
@@ -378,6 +414,12 @@ def main(argv=None) -> int:
     p.add_argument("--sex", required=True, choices=SEXES)
     p.add_argument("--n", type=int, default=0, help="first N fitted people (default all)")
     p.add_argument("--fits", help="fitted-people npz (default bodysize_build/data/fitted_{sex}.npz)")
+    p.add_argument(
+        "--with",
+        dest="with_population",
+        metavar="POPULATION",
+        help="a population file of the same sex whose bodies come first (the default models: the synthetic one)",
+    )
     p.add_argument("--out", required=True)
     e = sub.add_parser("evaluate", help="results on the held-out ANSUR II people")
     e.add_argument("--sex", action="append", choices=SEXES)
@@ -402,7 +444,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         if args.cmd == "population":
-            path = build_population(args.sex, args.n or None, args.out, args.fits)
+            path = build_population(args.sex, args.n or None, args.out, args.fits, args.with_population)
             _say(f"wrote {path}")
         elif args.cmd == "evaluate":
             results = []

@@ -73,3 +73,25 @@ def test_fitted_population_trains_like_a_synthetic_one(tmp_path):
     # ANSUR II men, 1.5-2.1 m tall
     assert np.all((pop.statures > 1450) & (pop.statures < 2150))
     np.testing.assert_allclose(pop.params, load_fits(default_path("male")).params[:3], atol=1e-6)
+
+
+def test_default_training_population_is_synthetic_then_fitted(tmp_path):
+    """`make model`'s population: the synthetic bodies first, then the fitted people (`--with`)."""
+    from bodysize_addon.errors import BodysizeError
+    from bodysize_build.population import load_population, save_population, synthesise
+    from bodysize_build.real_people import build_population
+
+    synthetic = save_population(synthesise("female", 2, seed=5), tmp_path / "synthetic.npz")
+    fitted = load_population(build_population("female", 3, tmp_path / "fitted.npz"))
+    both = load_population(build_population("female", 3, tmp_path / "both.npz", with_population=synthetic))
+    first = load_population(synthetic)
+    assert len(both) == 5 and both.seed == first.seed == 5 and both.sex == "female"
+    np.testing.assert_array_equal(both.vertices, np.concatenate([first.vertices, fitted.vertices]))
+    np.testing.assert_array_equal(both.joints, np.concatenate([first.joints, fitted.joints]))
+    for name in fitted.param_names:  # every modifier keeps its values; absent ones are 0 (neutral)
+        np.testing.assert_array_equal(both.param(name)[2:], fitted.param(name))
+    for name in first.param_names:
+        np.testing.assert_array_equal(both.param(name)[:2], first.param(name))
+    with pytest.raises(BodysizeError, match="population is female, but --sex male"):
+        build_population("male", 1, tmp_path / "x.npz", with_population=synthetic)
+    assert not (tmp_path / "x.npz").exists()
