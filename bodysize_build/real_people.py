@@ -246,7 +246,7 @@ def markdown(results: list[dict], command: str, baseline: list[dict] | None = No
         f_, m_ = (base.get(s_) for s_ in SEXES)
         lines += [
             f"Before (the shape models trained on 1,008 synthetic bodies per sex alone, the default until"
-            f" 2026-12-16), same held-out people, no refinement: mean abs error "
+            f" 2026-12-16), the same held-out people (the first n of them), no refinement: mean abs error "
             f"{f_['plain']['mean']:.2f} mm (F, n = {f_['n']}) / {m_['plain']['mean']:.2f} mm (M, n = {m_['n']}),"
             f" max {f_['plain']['max']:.0f} / {m_['plain']['max']:.0f} mm; measured with today's definitions"
             f" (`{baseline_command}`).",
