@@ -80,7 +80,7 @@ real-people: venv model
 sweep: venv model
 	$(PY) -m bodysize_build.real_people sweep
 
-demo: venv model
+demo: venv assets/models/female.npz  # the demo body is female: only its model is trained
 	$(PY) scripts/demo.py
 
 # ruff (pinned in requirements.txt, configured in pyproject.toml): lint and format check.
