@@ -65,39 +65,39 @@ class Preview:
         same: the body is smooth, and a preview never strays further than
         TRUST from its anchor.
         """
-        gen = self.generator
-        pred = gen.predict(given)
-        given = {k: float(pred.values[k]) for k, s in pred.source.items() if s == "input"}
+        pred = self.generator.predict(given)
+        return self._re_anchor(pred, _given_of(pred)), pred
+
+    def _re_anchor(self, pred, given: dict) -> np.ndarray:
         x = self._decode(pred)
         old = self._anchor
         columns = old.columns if old is not None and old.given.keys() == given.keys() else {}
         self._anchor = _Anchor(given, x, columns)
-        return x, pred
+        return x
 
     def body(self, given: dict):
         """(vertices, prediction, exact) for ``given`` ({key: mm, weight: kg}), a preview where it can."""
-        gen = self.generator
-        pred = gen.predict(given)
-        given = {k: float(pred.values[k]) for k, s in pred.source.items() if s == "input"}
+        pred = self.generator.predict(given)
+        given = _given_of(pred)
         a = self._anchor
         if a is None or a.given.keys() != given.keys():
-            x, _ = self.exact(given)
-            return x, pred, True
+            return self._re_anchor(pred, given), pred, True
         step = {k: given[k] - a.given[k] for k in given if given[k] != a.given[k]}
-        if any(abs(d) > TRUST[UNIT[k]] for k, d in step.items()):
-            x, _ = self.exact(given)
-            return x, pred, True
         unknown = [k for k in step if k not in a.columns]
-        if len(unknown) == 1:
+        if any(abs(d) > TRUST[UNIT[k]] for k, d in step.items()) or len(unknown) > 1:
+            return self._re_anchor(pred, given), pred, True
+        if unknown:
             # the first change of this key: decode exactly and learn its column from it
             k = unknown[0]
             x = self._decode(pred)
             known = a.vertices + sum((a.columns[j] * d for j, d in step.items() if j != k), np.zeros_like(x))
             a.columns[k] = (x - known) / step[k]
             return x, pred, True
-        if unknown:
-            x, _ = self.exact(given)
-            return x, pred, True
         x = a.vertices + sum((a.columns[k] * d for k, d in step.items()), np.zeros_like(a.vertices))
         x[:, 2] -= x[:, 2].min()  # the anchor and the columns are on the floor; keep the sum there exactly
         return x, pred, not step
+
+
+def _given_of(pred) -> dict:
+    """{key: value} of a prediction's given (input) keys, as validated."""
+    return {k: float(pred.values[k]) for k, s in pred.source.items() if s == "input"}
