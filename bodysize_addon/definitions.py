@@ -238,8 +238,13 @@ class Body:
     # -- sections shared by a girth and a breadth ---------------------------------------
     @cached_property
     def chest(self) -> tuple[Section, np.ndarray]:
-        z, V = self.z, self.V
-        return self.level(0.5 * (z[V["nipple.L"]] + z[V["nipple.R"]]), self.ms.mask["chest"])
+        # Cut on the whole body, not the torso part: near the armpit the torso part's section
+        # splits into a front and a back arc at arm-labelled skin, and one arc alone is no chest
+        # loop (its hull bridges the back with a chord: 150 mm short on a muscular fitted man).
+        # Arm crossings are then dropped, so an arm touching the side never enters the tape.
+        z, V, m = self.z, self.V, self.ms.mask["chest"]
+        sec = self.ms.section(self.v, Z_AXIS, np.array([0.0, 0.0, 0.5 * (z[V["nipple.L"]] + z[V["nipple.R"]])]))
+        return sec, sec.pick_by_label(m) & m[sec.edges].any(axis=1)
 
     @cached_property
     def waist(self) -> tuple[Section, np.ndarray]:

@@ -95,3 +95,29 @@ def test_default_training_population_is_synthetic_then_fitted(tmp_path):
     with pytest.raises(BodysizeError, match="population is female, but --sex male"):
         build_population("male", 1, tmp_path / "x.npz", with_population=synthetic)
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_a_chest_split_at_the_armpit_is_measured_all_round(tmp_path):
+    """Fitted man 1: the torso part's nipple-level section falls into a front and a back arc at
+    arm-labelled armpit skin; the chest girth is still the tape all round his chest (his ANSUR value)."""
+    from bodysize_addon.ansur import read_ansur
+    from bodysize_addon.definitions import Body, get_measurer
+    from bodysize_addon.geometry import Z_AXIS, hull_perimeter
+    from bodysize_addon.measure import measure
+    from bodysize_build.fit_people import default_path, load_fits
+    from bodysize_build.population import load_population
+    from bodysize_build.real_people import build_population
+
+    v = load_population(build_population("male", 2, tmp_path / "pop.npz")).vertices[1].astype(np.float64)
+    ms = get_measurer()
+    body = Body(ms, v)
+    chest = ms.mask["chest"]
+    level = 0.5 * (body.z[body.V["nipple.L"]] + body.z[body.V["nipple.R"]])
+    sec, arc = body.level(level, chest)
+    on_torso = np.bincount(sec.comp, weights=chest[sec.edges[:, 0]], minlength=sec.n_comp)
+    assert (on_torso > 0.5 * np.bincount(sec.comp)).sum() == 2  # the split this test is about
+    one_arc = 1000 * hull_perimeter(sec.points(body.v, arc), Z_AXIS)
+    girth = measure(v)["chest_girth"]
+    truth = read_ansur("male")[load_fits(default_path("male")).ansur_rows[1], KEYS.index("chest_girth")]
+    assert abs(girth - truth) < 5.0, (girth, truth)
+    assert girth > one_arc + 100.0
