@@ -150,7 +150,10 @@ def _cmd_train(args) -> int:
     def progress(msg):
         print(msg, file=sys.stderr, flush=True)
 
-    model = train(args.sex, args.population, args.measurements_csv, seed=args.seed, progress=progress)
+    from .batch import default_workers
+
+    workers = default_workers() if args.workers is None else args.workers
+    model = train(args.sex, args.population, args.measurements_csv, seed=args.seed, progress=progress, workers=workers)
     path = model.save(args.out)
     size = path.stat().st_size / 1e6
     print(f"wrote {path} ({size:.1f} MB)", file=sys.stderr)
@@ -307,6 +310,7 @@ def _add_train(sub) -> None:
     p.add_argument("--population", required=True, help="population npz from the 'population' command")
     p.add_argument("--measurements-csv", help="ANSUR II-style CSV for the embedded measurement model")
     p.add_argument("--seed", type=int, default=0, help="train/test split seed (default 0)")
+    p.add_argument("--workers", type=int, default=None, help="processes measuring and encoding (default: cores)")
     p.add_argument("--out", required=True, help="output model npz")
     p.set_defaults(func=_cmd_train)
 

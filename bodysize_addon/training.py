@@ -26,12 +26,16 @@ from .errors import BodysizeError, Cancelled
 from .keys import KEYS, check_sex
 
 TEST_FRACTION = 0.1
+CHUNK = 60  # bodies per worker task: a few seconds of work, ~10 MB of vertices to send
 MIN_MESHES = 10  # fewer cannot support a per-region PCA; a useful model needs hundreds
 POPULATION_ARRAYS = ("vertices", "sex", "seed")
 
 
-def measure_all(vertices: np.ndarray, progress=None) -> np.ndarray:
-    """(n, 13380, 3) bodies -> (n, 26) mm in KEYS order."""
+def measure_all(vertices: np.ndarray, progress=None, workers: int = 1) -> np.ndarray:
+    """(n, 13380, 3) bodies -> (n, 26) mm in KEYS order; ``workers`` > 1: that many processes."""
+    if workers > 1:
+        parts = _in_processes(_measure_chunk, vertices, workers, progress, "measured")
+        return np.concatenate(parts) if parts else np.empty((0, len(KEYS)))
     from .measure import measure
 
     out = np.empty((len(vertices), len(KEYS)))
@@ -40,6 +44,51 @@ def measure_all(vertices: np.ndarray, progress=None) -> np.ndarray:
         out[i] = [m[k] for k in KEYS]
         if progress and (i + 1) % 200 == 0:
             progress(f"measured {i + 1}/{len(vertices)} bodies")
+    return out
+
+
+def encode_all(vertices: np.ndarray, progress=None, workers: int = 1) -> np.ndarray:
+    """(n, 13380, 3) bodies -> (n, 26756, 15) float32 codes (:func:`.encoding.encode_many`) in ``workers`` processes."""
+    from .encoding import encode_many
+
+    if workers <= 1:
+        return encode_many(vertices)
+    return np.concatenate(_in_processes(_encode_chunk, vertices, workers, progress, "encoded"))
+
+
+def _measure_chunk(vertices: np.ndarray) -> np.ndarray:
+    return measure_all(vertices)
+
+
+def _encode_chunk(vertices: np.ndarray) -> np.ndarray:
+    from .encoding import encode_many
+
+    return encode_many(vertices)
+
+
+def _in_processes(fn, vertices: np.ndarray, workers: int, progress, verb: str) -> list:
+    """[fn(chunk)] over chunks of ``vertices`` in order, computed by ``workers`` spawned processes.
+
+    Spawned, not forked: the parent may hold threads (a progress bar, BLAS).  Only the
+    command-line ``train`` uses processes; inside Blender training stays in one process.
+    """
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    n = len(vertices)
+    step = max(1, min(CHUNK, -(-n // workers)))
+    starts = range(0, n, step)
+    out = [None] * len(starts)
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = {pool.submit(fn, vertices[s : s + step]): j for j, s in enumerate(starts)}
+        done = 0
+        for fut in as_completed(futures):
+            j = futures[fut]
+            out[j] = fut.result()
+            done += len(out[j])
+            if progress:
+                progress(f"{verb} {done}/{n} bodies")
     return out
 
 
@@ -143,10 +192,13 @@ def train_from_meshes(
     return model
 
 
-def train(sex: str, population_path, measurements_csv=None, seed: int = 0, progress=None):
-    """Train and return a ShapeModel (not saved) from a population file; progress(message)."""
+def train(sex: str, population_path, measurements_csv=None, seed: int = 0, progress=None, workers: int = 1):
+    """Train and return a ShapeModel (not saved) from a population file; progress(message).
+
+    workers: processes that measure and encode the bodies (the slow part); the
+    model does not depend on it.
+    """
     from .ansur import read_survey_csv, split_indices
-    from .encoding import encode_many
     from .recovery import MeasurementModel
     from .shape_model import train_shape_model
 
@@ -160,9 +212,11 @@ def train(sex: str, population_path, measurements_csv=None, seed: int = 0, progr
         raise BodysizeError(f"{population_path}: {len(vertices)} bodies are too few to train (need >= 20)")
     train_idx, test_idx = split_indices(len(vertices), seed=seed, test_fraction=TEST_FRACTION)
     say(f"population {population_path}: {len(vertices)} {sex} bodies, {len(train_idx)} train / {len(test_idx)} test")
-    measurements = measure_all(vertices[train_idx], progress=say)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise BodysizeError(f"workers must be a positive integer, got {workers!r}")
+    measurements = measure_all(vertices[train_idx], progress=say, workers=workers)
     say(f"measured in {time.perf_counter() - t0:.1f} s")
-    codes = encode_many(vertices[train_idx])
+    codes = encode_all(vertices[train_idx], progress=say, workers=workers)
     say(f"encoded in {time.perf_counter() - t0:.1f} s")
     model = train_shape_model(sex, codes, measurements, region_triangles(), progress=say, seed=seed)
     del codes

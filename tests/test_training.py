@@ -56,3 +56,17 @@ def test_too_few_meshes_or_bad_sex_are_one_line_errors(meshes):
         train_from_meshes("male", meshes[: MIN_MESHES - 1])
     with pytest.raises(BodysizeError, match="unknown sex"):
         train_from_meshes("robot", meshes)
+
+
+def test_measuring_and_encoding_in_processes_give_the_serial_result(meshes):
+    from bodysize_addon.meshio import read_mesh
+    from bodysize_addon.training import encode_all, measure_all
+
+    v = np.stack([read_mesh(p) for p in meshes[:5]])
+    lines = []
+    serial = measure_all(v)
+    parallel = measure_all(v, progress=lines.append, workers=2)
+    np.testing.assert_array_equal(parallel, serial)
+    assert lines[-1] == "measured 5/5 bodies"
+    assert 1400 < serial[:, 0].min() and serial[:, 0].max() < 2200  # statures of real bodies, mm
+    np.testing.assert_array_equal(encode_all(v, workers=2), encode_all(v))
