@@ -78,7 +78,7 @@ real-people: venv model
 
 # Every ANSUR II person of both sexes: list any failure.
 sweep: venv model
-	$(PY) -m bodysize_build.real_people sweep
+	$(PY) -m bodysize_build.real_people sweep --workers $$(nproc)
 
 demo: venv assets/models/female.npz  # the demo body is female: only its model is trained
 	$(PY) scripts/demo.py

@@ -289,38 +289,69 @@ def write_docs(section: str, path: Path = DOCS / "results.md") -> None:
 # --------------------------------------------------------------------------- sweep
 
 
-def sweep(refine: bool = False, limit: int | None = None, progress=_say) -> list[dict]:
-    """Generate every ANSUR II person (all 26 given); [{sex, row, error}] of failures and > 5 mm misses."""
-    from bodysize_addon.ansur import read_ansur
+SWEEP_CHUNK = 100  # people per worker task
+
+
+def _sweep_rows(sex: str, start: int, rows: np.ndarray, refine: bool) -> list[dict]:
+    """Problems ({sex, row, error}) of generating ANSUR II people ``rows`` (file rows start, start+1, ...)."""
     from bodysize_addon.generate import Generator
 
+    gen = _GENERATORS.get(sex)
+    if gen is None:
+        gen = _GENERATORS[sex] = Generator(sex)
     out = []
+    for i, row in enumerate(rows, start):
+        given = dict(zip(KEYS, row))
+        try:
+            body = gen.generate(given, refine=refine)
+            if refine:
+                miss = {k: body.measured[k] - given[k] for k in KEYS if abs(body.measured[k] - given[k]) > 5.0}
+                if miss:
+                    what = ", ".join(f"{k} by {v:+.1f} mm" for k, v in miss.items())
+                    out.append({"sex": sex, "row": i, "error": "missed " + what})
+        except Exception as exc:  # noqa: BLE001 - listing failures is the point
+            out.append({"sex": sex, "row": i, "error": f"{type(exc).__name__}: {exc}"})
+    return out
+
+
+_GENERATORS: dict = {}  # per process: one Generator per sex for the whole sweep
+
+
+def sweep(refine: bool = False, limit: int | None = None, progress=_say, workers: int = 1) -> list[dict]:
+    """Generate every ANSUR II person (all 26 given); [{sex, row, error}] of failures and > 5 mm misses.
+
+    ``workers`` > 1: that many spawned processes, each taking ``SWEEP_CHUNK`` people at a time.
+    """
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from bodysize_addon.ansur import read_ansur
+
+    tasks = []
     for sex in SEXES:
         rows = read_ansur(sex)[:limit]
-        gen = Generator(sex)
-        t0 = time.perf_counter()
-        for i, row in enumerate(rows):
-            given = dict(zip(KEYS, row))
-            try:
-                body = gen.generate(given, refine=refine)
-                if refine:
-                    miss = {k: body.measured[k] - given[k] for k in KEYS if abs(body.measured[k] - given[k]) > 5.0}
-                    if miss:
-                        out.append(
-                            {
-                                "sex": sex,
-                                "row": i,
-                                "error": "missed " + ", ".join(f"{k} by {v:+.1f} mm" for k, v in miss.items()),
-                            }
-                        )
-            except Exception as exc:  # noqa: BLE001 - listing failures is the point
-                out.append({"sex": sex, "row": i, "error": f"{type(exc).__name__}: {exc}"})
-            if (i + 1) % 200 == 0:
-                progress(
-                    f"{sex}: {i + 1}/{len(rows)} ({(i + 1) / (time.perf_counter() - t0):.1f}/s), "
-                    f"{len(out)} problems so far"
-                )
-    return out
+        tasks += [(sex, s, rows[s : s + SWEEP_CHUNK]) for s in range(0, len(rows), SWEEP_CHUNK)]
+    total = sum(len(t[2]) for t in tasks)
+    out, done, t0 = [], 0, time.perf_counter()
+
+    def report(n_people):
+        rate = n_people / (time.perf_counter() - t0)
+        progress(f"{n_people}/{total} people ({rate:.1f}/s), {len(out)} problems so far")
+
+    if workers <= 1:
+        for sex, start, rows in tasks:
+            out += _sweep_rows(sex, start, rows, refine)
+            done += len(rows)
+            report(done)
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = {pool.submit(_sweep_rows, sex, start, rows, refine): len(rows) for sex, start, rows in tasks}
+            for fut in as_completed(futures):
+                out += fut.result()
+                done += futures[fut]
+                report(done)
+    return sorted(out, key=lambda p: (SEXES.index(p["sex"]), p["row"]))
 
 
 # --------------------------------------------------------------------------- population report
@@ -433,6 +464,7 @@ def main(argv=None) -> int:
     s = sub.add_parser("sweep", help="generate every ANSUR II person and list failures")
     s.add_argument("--refine", action="store_true", help="also refine (and list misses > 5 mm)")
     s.add_argument("--limit", type=int, default=None, help="first N people per sex")
+    s.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     j = sub.add_parser("render", help="real-people section from evaluate --json files (one per sex)")
     j.add_argument("json_files", nargs="+")
     j.add_argument("--command", required=True, help="the evaluate command line to name in the docs")
@@ -481,7 +513,7 @@ def main(argv=None) -> int:
             if args.write_docs:
                 write_docs(section)
         elif args.cmd == "sweep":
-            problems = sweep(args.refine, args.limit)
+            problems = sweep(args.refine, args.limit, workers=args.workers)
             for p_ in problems:
                 print(f"{p_['sex']} row {p_['row']}: {p_['error']}")
             _say(f"{len(problems)} problems")
