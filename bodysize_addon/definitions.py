@@ -412,11 +412,16 @@ def waist_breadth(b: Body) -> Gauge:
 
 
 def hip_breadth(b: Body) -> Gauge:
-    """Maximum torso (incl. upper thighs) width between just above the crotch and the waist."""
+    """Maximum torso (incl. upper thighs) width between just above the crotch and the hip-girth level.
+
+    Not up to the waist: 15 % of ANSUR II men have a waist breadth above their hip
+    breadth, which a sweep reaching the waist level could never measure.
+    """
     z = b.z
     stature_m = z[b.top] - z[b.floor]
+    low = z[b.crotch] + 0.01 * stature_m
     best = None
-    for zz in np.linspace(z[b.crotch] + 0.01 * stature_m, z[b.V["omphalion"]], N_SWEEP + 2):
+    for zz in np.linspace(low, max(z[b.buttock], low), N_SWEEP + 2):
         sec, sel = b.level(zz, b.ms.mask["torso"])
         px = sec.points(b.v, sel)[:, 0]
         width = px.max() - px.min()

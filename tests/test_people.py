@@ -121,3 +121,16 @@ def test_a_chest_split_at_the_armpit_is_measured_all_round(tmp_path):
     truth = read_ansur("male")[load_fits(default_path("male")).ansur_rows[1], KEYS.index("chest_girth")]
     assert abs(girth - truth) < 5.0, (girth, truth)
     assert girth > one_arc + 100.0
+
+
+def test_a_waist_wider_than_the_hips_is_measured_as_such(tmp_path):
+    """Fitted man 21 (15 % of ANSUR II men have a waist breadth above their hip breadth): the hip
+    breadth is taken at the hips, not at the waist, so it can come out below the waist breadth."""
+    from bodysize_addon.measure import measure
+    from bodysize_build.population import load_population
+    from bodysize_build.real_people import build_population
+
+    v = load_population(build_population("male", 22, tmp_path / "pop.npz")).vertices[21].astype(np.float64)
+    m = measure(v)
+    assert m["waist_breadth"] > m["hip_breadth"] + 5.0, (m["waist_breadth"], m["hip_breadth"])
+    assert 300 < m["hip_breadth"] < 450  # still a man's hips, mm
