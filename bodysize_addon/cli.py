@@ -121,7 +121,7 @@ def _cmd_generate(args) -> int:
     settings = parse_settings(args.set)
     given = check_consistent(check_values({**given, **settings}))  # before the (slow) model loading
     gen = Generator(args.sex, args.model, args.measurement_model, args.method)
-    body = gen.generate(given, refine=not args.no_refine)
+    body = gen.generate(given, refine=not args.no_refine, calibrate=False if args.no_feedback else None)
     for w in body.warnings:
         print(f"warning: {w}", file=sys.stderr)
     report = body.report()
@@ -323,6 +323,11 @@ def _add_generate(sub) -> None:
     )
     p.add_argument("--measurements", metavar="FILE.json", help="given measurements as JSON {key: mm, weight: kg}")
     p.add_argument("--no-refine", action="store_true", help="skip the trust-region refinement")
+    p.add_argument(
+        "--no-feedback",
+        action="store_true",
+        help="with --no-refine: the shape model's first body, without the two measurement-feedback decodes",
+    )
     p.add_argument("--model", help="shape model npz (default: assets/models/SEX.npz)")
     p.add_argument("--measurement-model", default="ansur", metavar="ansur|population|PATH")
     p.add_argument("--method", default="gaussian", choices=("gaussian", "algorithm2", "linear"))

@@ -9,7 +9,12 @@ model, the measurement model, the decoder's factorisations) so that each
 2. the block shape model maps all 26 to a blended deformation code
    (:mod:`.shape_model`), decoded into vertices (:mod:`.decoding`);
 3. feet on the floor (min z = 0), centred at x = y = 0;
-4. optional refinement (:mod:`.refine`) towards the targets: given values with
+4. without refinement, measurement feedback (:meth:`Generator.calibrate`):
+   the shape model's input is corrected by what the decoded body misses and
+   decoded again (``CALIBRATION_DECODES`` times at most; the regression is
+   fitted in code space, so its body misses the values it was asked for by
+   ~5 mm on real people's sets, about half that after two corrections);
+5. optional refinement (:mod:`.refine`) towards the targets: given values with
    weight 1.0, predicted ones with weight 0.5 and only when missed by > 15 mm.
 
 Any input that passes validation (:func:`.keys.check_values` and the joint rules
@@ -52,6 +57,8 @@ PREDICTED_TOLERANCE_KG = 2.0  # dead zone of a predicted weight (its SD given al
 REFINE_TOLERANCE_KG = 0.2  # a given weight this close needs no further pass
 PREDICTED_OVERSHOOT_KG = 0.5
 MISS_WARNING_WEIGHT = 0.01  # a given weight missed by more than this share of it is named in the warnings
+CALIBRATION_DECODES = 2  # measurement-feedback decodes after the first (one decode each, ~the cost of the first)
+CALIBRATION_DONE_MM = 0.5  # no further decode once every target is this close
 
 
 @lru_cache(maxsize=1)
@@ -218,6 +225,48 @@ class Generator:
                 return (*got, how)
         raise BodysizeError("the shape model decodes no usable body, not even its mean body: the model file is broken")
 
+    def calibrate(
+        self, values: np.ndarray, vertices: np.ndarray, measured: dict, weights=None, decodes=CALIBRATION_DECODES
+    ) -> tuple[np.ndarray, dict, int]:
+        """(vertices, measured {key: mm}, decodes used): the shape model's body corrected by measurement feedback.
+
+        values: (26,) mm targets (KEYS order) that the body ``vertices``
+        (13380, 3), metres, with ``measured`` {key: mm}, was decoded for;
+        weights: (26,) how much each target counts (default 1).  The
+        regression maps measurements to a code, so its body misses what it was
+        asked for; asking for ``input + (target - measured)`` and decoding
+        again removes most of it (the map is the identity plus a smooth
+        offset).  Every body is measured anew (tapes re-located); the one kept
+        is the closest to the targets (weighted squares), never further than
+        the first.
+        """
+        from .measure import measure
+        from .meshio import check_vertices
+
+        t = np.asarray(values, dtype=np.float64)
+        w = np.ones(len(KEYS)) if weights is None else np.asarray(weights, dtype=np.float64)
+
+        def score(m):
+            return float(np.sum(w * (np.array([m[k] for k in KEYS]) - t) ** 2))
+
+        asked, got, used = t.copy(), measured, 0
+        best = (score(measured), vertices, measured)
+        for _ in range(decodes):
+            miss = t - np.array([got[k] for k in KEYS])
+            if np.abs(miss).max() <= CALIBRATION_DONE_MM:
+                break
+            asked = asked + miss
+            try:
+                x = place_on_floor(self.decoder.decode(self.shape.code(asked)))
+                got = measure(check_vertices(x, "decoded body", upright=False), upright=False)
+            except (BodysizeError, np.linalg.LinAlgError, FloatingPointError):
+                break
+            used += 1
+            if not all(np.isfinite(v) and v > 0 for v in got.values()) or score(got) >= best[0]:
+                break
+            best = (score(got), x, got)
+        return best[1], dict(best[2]), used
+
     def body_from_values(self, values: np.ndarray) -> np.ndarray:
         """(26,) mm in KEYS order -> (13380, 3) vertices on the floor, unrefined."""
         return place_on_floor(self.decoder.decode(self.shape.code(values)))
@@ -232,11 +281,16 @@ class Generator:
             )
         return self.density * body_volume(vertices)
 
-    def generate(self, given: dict, refine: bool = True, refine_weight: bool = True) -> GeneratedBody:
+    def generate(
+        self, given: dict, refine: bool = True, refine_weight: bool = True, calibrate: bool | None = None
+    ) -> GeneratedBody:
         """A body from the ``given`` values ({key: mm, weight: kg}); see the module docstring.
 
         refine: run the refinement; refine_weight: include the weight (given or
-        predicted) in it (False: the weight only conditions the prediction).
+        predicted) in it (False: the weight only conditions the prediction);
+        calibrate: the measurement-feedback decodes; default: when not refining
+        (refinement starts as well from the first body and does the job better;
+        False: the shape model's first body, as in the paper's method).
         """
         given = check_values(given)
         if WEIGHT in given and self.density is None:
@@ -257,10 +311,17 @@ class Generator:
         values = np.array([pred.values[k] for k in KEYS])
         t2 = time.perf_counter()
         vertices, measured, how = self.decode_safely(values)
+        t_cal = time.perf_counter()
+        if calibrate is None:
+            calibrate = not refine
+        if calibrate and how == "direct":
+            w = np.array([GIVEN_WEIGHT if pred.source[k] == "input" else PREDICTED_WEIGHT for k in KEYS])
+            vertices, measured, _ = self.calibrate(values, vertices, measured, w)
+        timings["decode"] = t_cal - t2
+        timings["calibrate"] = time.perf_counter() - t_cal
         if with_mass:
             measured[WEIGHT] = self.mass(vertices)
         t3 = time.perf_counter()
-        timings["decode"] = t3 - t2
         refined = {k: False for k in keys}
         if refine:
             from .refine import objective

@@ -116,21 +116,28 @@ def evaluate_sex(
         rows = rows[:n]
     gen = Generator(sex, model, measurement_model="ansur")
     gen.generate(dict(zip(KEYS, rows[0])), refine=False)  # warm-up: decoder and refiner set-up
-    plain_err, ref_err, t_plain, t_ref, failures = [], [], [], [], []
+    plain_err, cal_err, ref_err, t_plain, t_cal, t_ref, failures = [], [], [], [], [], [], []
+    short_back = []  # refined people whose back length is below cervicale - waist height (no tape is)
     four_body, four_gauss = [], []
     others = [k for k in KEYS if k not in FOUR]
     for i, row in enumerate(rows):
         given = dict(zip(KEYS, row))
         try:
             t0 = time.perf_counter()
-            plain = gen.generate(given, refine=False)
+            plain = gen.generate(given, refine=False, calibrate=False)
             t_plain.append(time.perf_counter() - t0)
             plain_err.append([plain.measured[k] - given[k] for k in KEYS])
+            t0 = time.perf_counter()
+            cal = gen.generate(given, refine=False)
+            t_cal.append(time.perf_counter() - t0)
+            cal_err.append([cal.measured[k] - given[k] for k in KEYS])
             slow = n_refine is None or i < n_refine
             if refine and slow:
                 body = gen.generate(given, refine=True)
                 t_ref.append(body.timings["total"])
                 ref_err.append([body.measured[k] - given[k] for k in KEYS])
+                drop = given["cervicale_height"] - given["waist_height"]
+                short_back.append(given["waist_back_length"] < drop)
             if four and slow:
                 b4 = gen.generate({k: given[k] for k in FOUR}, refine=refine)
                 four_body.append([b4.measured[k] - given[k] for k in others])
@@ -148,24 +155,30 @@ def evaluate_sex(
         "model": str(getattr(gen.shape, "meta", {}).get("population", "")),
         "measurement_model": gen.measurements.label,
     }
-    P = np.abs(np.array(plain_err))
-    out["plain"] = {
-        "mean": float(P.mean()),
-        "max": float(P.max()),
-        "max_key": KEYS[int(np.argmax(P.max(axis=0)))],
-        "per_key_mean": dict(zip(KEYS, P.mean(axis=0).round(3).tolist())),
-        "per_key_max": dict(zip(KEYS, P.max(axis=0).round(3).tolist())),
-        "ms_median": 1000 * float(np.median(t_plain)),
-    }
+    for name, err, times in (("plain", plain_err, t_plain), ("calibrated", cal_err, t_cal)):
+        P = np.abs(np.array(err))
+        out[name] = {
+            "mean": float(P.mean()),
+            "max": float(P.max()),
+            "max_key": KEYS[int(np.argmax(P.max(axis=0)))],
+            "per_key_mean": dict(zip(KEYS, P.mean(axis=0).round(3).tolist())),
+            "per_key_max": dict(zip(KEYS, P.max(axis=0).round(3).tolist())),
+            "ms_median": 1000 * float(np.median(times)),
+        }
     if ref_err:
         R = np.abs(np.array(ref_err))
         worst = R.max(axis=1)
         miss_keys = {k: int(c) for k, c in zip(KEYS, (R > 2.0).sum(axis=0)) if c}
+        short = np.array(short_back)
+        others = np.delete(R, KEYS.index("waist_back_length"), axis=1).max(axis=1)
         out["refined"] = {
             "mean": float(R.mean()),
             "max": float(R.max()),
             "max_key": KEYS[int(np.argmax(R.max(axis=0)))],
             "within_2mm": float((worst <= 2.0).mean()),
+            "within_2mm_but_back": float((others <= 2.0).mean()),
+            "short_back": int(short.sum()),
+            "within_2mm_not_short": float((worst[~short] <= 2.0).mean()) if (~short).any() else float("nan"),
             "over_5mm": int((worst > 5.0).sum()),
             "miss_keys": miss_keys,
             "ms_median": 1000 * float(np.median(t_ref)),
@@ -215,14 +228,41 @@ def markdown(results: list[dict], command: str, baseline: list[dict] | None = No
     row("people (all 26 given, no refinement)", lambda r: str(r["n"]), "")
     row("people refined / with 4 given", lambda r: f"{r['n_refined']} / {r['n_four']}", "")
     row("failures (an exception)", lambda r: str(len(r["failures"])), "0")
-    row("all 26 given, no refinement: mean abs error (mm)", lambda r: f"{r['plain']['mean']:.2f}", "≤ 3.0")
+    row("all 26 given, shape model alone (one decode): mean abs error (mm)", lambda r: f"{r['plain']['mean']:.2f}", "")
     row(
-        "all 26 given, no refinement: max (mm, key)", lambda r: f"{r['plain']['max']:.1f} ({r['plain']['max_key']})", ""
+        "all 26 given, shape model alone: max (mm, key)",
+        lambda r: f"{r['plain']['max']:.1f} ({r['plain']['max_key']})",
+        "",
+    )
+    row(
+        "all 26 given, no refinement (+ 2 feedback decodes, the default): mean abs error (mm)",
+        lambda r: f"{r['calibrated']['mean']:.2f}",
+        "≤ 3.0",
+    )
+    row(
+        "all 26 given, no refinement (+ feedback): max (mm, key)",
+        lambda r: f"{r['calibrated']['max']:.1f} ({r['calibrated']['max_key']})",
+        "",
     )
     row(
         "all 26 given, refined: bodies with every value within 2 mm",
         lambda r: f"{100 * r['refined']['within_2mm']:.1f} %",
         "≥ 99 %",
+    )
+    row(
+        "… people whose waist_back_length is below cervicale − waist height (no tape can be)",
+        lambda r: str(r["refined"]["short_back"]),
+        "",
+    )
+    row(
+        "… within 2 mm, the other people",
+        lambda r: f"{100 * r['refined']['within_2mm_not_short']:.1f} %",
+        "",
+    )
+    row(
+        "… within 2 mm, every key but waist_back_length, all people",
+        lambda r: f"{100 * r['refined']['within_2mm_but_back']:.1f} %",
+        "",
     )
     row(
         "all 26 given, refined: worst miss (mm, key)",
@@ -231,7 +271,8 @@ def markdown(results: list[dict], command: str, baseline: list[dict] | None = No
     )
     row("all 26 given, refined: bodies missing a value by > 5 mm", lambda r: str(r["refined"]["over_5mm"]), "")
     row("all 26 given, refined: mean abs error (mm)", lambda r: f"{r['refined']['mean']:.2f}", "")
-    row("generate, no refinement: median (ms)", lambda r: f"{r['plain']['ms_median']:.0f}", "≤ 60")
+    row("generate, shape model alone (one decode): median (ms)", lambda r: f"{r['plain']['ms_median']:.0f}", "")
+    row("generate, no refinement (+ feedback): median (ms)", lambda r: f"{r['calibrated']['ms_median']:.0f}", "≤ 60")
     row("generate, refined: median (ms)", lambda r: f"{r['refined']['ms_median']:.0f}", "≤ 300")
     row(
         "4 given (stature, chest, waist, hip): other 22, body mean abs error (mm)",
@@ -260,7 +301,8 @@ def markdown(results: list[dict], command: str, baseline: list[dict] | None = No
             lines.append(f"{r['sex']} failure: held-out #{f['test_index']}: {f['error']}")
     lines += [
         "",
-        "Per-measurement mean / max absolute error of the shape model alone (all 26 given, mm):",
+        "Per-measurement mean / max absolute error without refinement (all 26 given, with the two feedback"
+        " decodes, mm):",
         "",
         "| key | female mean | female max | male mean | male max |",
         "|---|---:|---:|---:|---:|",
@@ -269,7 +311,8 @@ def markdown(results: list[dict], command: str, baseline: list[dict] | None = No
         vals = []
         for sex in SEXES:
             r = by.get(sex)
-            vals += [f"{r['plain']['per_key_mean'][k]:.2f}", f"{r['plain']['per_key_max'][k]:.1f}"] if r else ["—", "—"]
+            c = r and r.get("calibrated")
+            vals += [f"{c['per_key_mean'][k]:.2f}", f"{c['per_key_max'][k]:.1f}"] if c else ["—", "—"]
         lines.append(f"| {k} | " + " | ".join(vals) + " |")
     lines += ["", END]
     return "\n".join(lines)

@@ -67,6 +67,9 @@ def test_no_refine_and_measurements_file(tmp_path):
     assert "refine" not in report["timings_ms"]
     # without refinement the body is the model's, only roughly at the targets
     assert abs(report["measurements"]["stature"]["error"]) < 40
+    assert report["timings_ms"]["calibrate"] > 0  # the feedback decodes ran
+    code, out, rep = _generate(tmp_path, "--sex", "male", "--measurements", str(given), "--no-refine", "--no-feedback")
+    assert code == 0 and json.loads(rep.read_text())["timings_ms"]["calibrate"] < 1.0
 
 
 def test_reaches_a_girth_outside_the_training_range(tmp_path):
@@ -139,3 +142,24 @@ def test_measurements_file_with_the_other_sex_is_refused(tmp_path, capsys):
     assert code == 2
     assert "for sex 'male'" in capsys.readouterr().err
     assert not out.exists() and not rep.exists()
+
+
+def test_without_refinement_feedback_decodes_bring_a_real_person_closer():
+    """A held-out ANSUR II woman, all 26 given: the shape model's first body misses them by several mm;
+    the default no-refinement body (two feedback decodes) is much closer, and never further."""
+    import numpy as np
+
+    from bodysize_addon.ansur import read_ansur_split
+    from bodysize_addon.generate import Generator
+
+    gen = Generator("female")
+    before, after = [], []
+    for row in read_ansur_split("female", "test")[:3]:
+        given = dict(zip(KEYS, row))
+        first = gen.generate(given, refine=False, calibrate=False)
+        body = gen.generate(given, refine=False)
+        before.append(np.mean([abs(first.measured[k] - given[k]) for k in KEYS]))
+        after.append(np.mean([abs(body.measured[k] - given[k]) for k in KEYS]))
+        assert after[-1] <= before[-1] + 1e-9
+        assert body.timings["calibrate"] > 0 and "calibrate" in first.timings
+    assert np.mean(after) < 0.8 * np.mean(before), (after, before)
