@@ -10,7 +10,8 @@ Commands (``python -m bodysize_build.real_people COMMAND``):
   default models' training population (``make model``).
 * ``evaluate [--sex S] [--n N] [--model PATH] [--write-docs]``: on the
   held-out ANSUR II people (:func:`bodysize_addon.ansur.holdout_split`), all
-  26 given: the shape model alone (no refinement) and refined -- mean/max
+  26 given: the shape model alone (one decode), without refinement (the
+  default: + two measurement-feedback decodes) and refined -- mean/max
   absolute error, share of bodies with every given value within 2 mm, worst
   miss, failures, generate time; and bodies from 4 given (stature, chest,
   waist, hip girth) against the people's true other 22, next to the
