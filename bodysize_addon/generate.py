@@ -198,20 +198,7 @@ class Generator:
         the vertices multiplied by s; the last try is the mean body scaled.
         ``how`` says which: "direct", "scaled", "blend 0.5", "mean scaled".
         """
-        from .measure import measure
-        from .meshio import check_vertices
-
-        def attempt(vals, scale):
-            try:
-                v = place_on_floor(scale * self.decoder.decode(self.shape.code(vals)))
-                check_vertices(v, "decoded body", upright=False)
-                m = measure(v, upright=False)
-            except (BodysizeError, np.linalg.LinAlgError, FloatingPointError):
-                return None
-            if not all(np.isfinite(x) and x > 0 for x in m.values()):
-                return None
-            return v, m
-
+        attempt = self._usable_body
         got = attempt(values, 1.0)
         if got is not None:
             return (*got, "direct")
@@ -225,10 +212,25 @@ class Generator:
                 return (*got, how)
         raise BodysizeError("the shape model decodes no usable body, not even its mean body: the model file is broken")
 
+    def _usable_body(self, values: np.ndarray, scale: float = 1.0) -> tuple[np.ndarray, dict] | None:
+        """(vertices on the floor, measured {key: mm}) of (26,) mm inputs decoded and scaled, or None if degenerate."""
+        from .measure import measure
+        from .meshio import check_vertices
+
+        try:
+            v = place_on_floor(scale * self.decoder.decode(self.shape.code(values)))
+            check_vertices(v, "decoded body", upright=False)
+            m = measure(v, upright=False)
+        except (BodysizeError, np.linalg.LinAlgError, FloatingPointError):
+            return None
+        if not all(np.isfinite(x) and x > 0 for x in m.values()):
+            return None
+        return v, m
+
     def calibrate(
         self, values: np.ndarray, vertices: np.ndarray, measured: dict, weights=None, decodes=CALIBRATION_DECODES
-    ) -> tuple[np.ndarray, dict, int]:
-        """(vertices, measured {key: mm}, decodes used): the shape model's body corrected by measurement feedback.
+    ) -> tuple[np.ndarray, dict]:
+        """(vertices, measured {key: mm}): the shape model's body corrected by measurement feedback.
 
         values: (26,) mm targets (KEYS order) that the body ``vertices``
         (13380, 3), metres, with ``measured`` {key: mm}, was decoded for;
@@ -240,32 +242,25 @@ class Generator:
         is the closest to the targets (weighted squares), never further than
         the first.
         """
-        from .measure import measure
-        from .meshio import check_vertices
-
         t = np.asarray(values, dtype=np.float64)
         w = np.ones(len(KEYS)) if weights is None else np.asarray(weights, dtype=np.float64)
 
         def score(m):
             return float(np.sum(w * (np.array([m[k] for k in KEYS]) - t) ** 2))
 
-        asked, got, used = t.copy(), measured, 0
+        asked, got = t.copy(), measured
         best = (score(measured), vertices, measured)
         for _ in range(decodes):
             miss = t - np.array([got[k] for k in KEYS])
             if np.abs(miss).max() <= CALIBRATION_DONE_MM:
                 break
             asked = asked + miss
-            try:
-                x = place_on_floor(self.decoder.decode(self.shape.code(asked)))
-                got = measure(check_vertices(x, "decoded body", upright=False), upright=False)
-            except (BodysizeError, np.linalg.LinAlgError, FloatingPointError):
+            body = self._usable_body(asked)
+            if body is None or score(body[1]) >= best[0]:
                 break
-            used += 1
-            if not all(np.isfinite(v) and v > 0 for v in got.values()) or score(got) >= best[0]:
-                break
+            x, got = body
             best = (score(got), x, got)
-        return best[1], dict(best[2]), used
+        return best[1], dict(best[2])
 
     def body_from_values(self, values: np.ndarray) -> np.ndarray:
         """(26,) mm in KEYS order -> (13380, 3) vertices on the floor, unrefined."""
@@ -316,7 +311,7 @@ class Generator:
             calibrate = not refine
         if calibrate and how == "direct":
             w = np.array([GIVEN_WEIGHT if pred.source[k] == "input" else PREDICTED_WEIGHT for k in KEYS])
-            vertices, measured, _ = self.calibrate(values, vertices, measured, w)
+            vertices, measured = self.calibrate(values, vertices, measured, w)
         timings["decode"] = t_cal - t2
         timings["calibrate"] = time.perf_counter() - t_cal
         if with_mass:

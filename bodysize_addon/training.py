@@ -67,28 +67,19 @@ def _encode_chunk(vertices: np.ndarray) -> np.ndarray:
 
 
 def _in_processes(fn, vertices: np.ndarray, workers: int, progress, verb: str) -> list:
-    """[fn(chunk)] over chunks of ``vertices`` in order, computed by ``workers`` spawned processes.
-
-    Spawned, not forked: the parent may hold threads (a progress bar, BLAS).  Only the
-    command-line ``train`` uses processes; inside Blender training stays in one process.
-    """
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    """[fn(chunk)] over chunks of ``vertices`` in order, computed by ``workers`` processes."""
+    from .parallel import in_processes
 
     n = len(vertices)
     step = max(1, min(CHUNK, -(-n // workers)))
     starts = range(0, n, step)
     out = [None] * len(starts)
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = {pool.submit(fn, vertices[s : s + step]): j for j, s in enumerate(starts)}
-        done = 0
-        for fut in as_completed(futures):
-            j = futures[fut]
-            out[j] = fut.result()
-            done += len(out[j])
-            if progress:
-                progress(f"{verb} {done}/{n} bodies")
+    done = 0
+    for j, part in in_processes(fn, [(vertices[s : s + step],) for s in starts], workers):
+        out[j] = part
+        done += len(part)
+        if progress:
+            progress(f"{verb} {done}/{n} bodies")
     return out
 
 

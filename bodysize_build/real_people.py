@@ -366,10 +366,8 @@ def sweep(refine: bool = False, limit: int | None = None, progress=_say, workers
 
     ``workers`` > 1: that many spawned processes, each taking ``SWEEP_CHUNK`` people at a time.
     """
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
     from bodysize_addon.ansur import read_ansur
+    from bodysize_addon.parallel import in_processes
 
     tasks = []
     for sex in SEXES:
@@ -382,19 +380,15 @@ def sweep(refine: bool = False, limit: int | None = None, progress=_say, workers
         rate = n_people / (time.perf_counter() - t0)
         progress(f"{n_people}/{total} people ({rate:.1f}/s), {len(out)} problems so far")
 
+    args = [(sex, start, rows, refine) for sex, start, rows in tasks]
     if workers <= 1:
-        for sex, start, rows in tasks:
-            out += _sweep_rows(sex, start, rows, refine)
-            done += len(rows)
-            report(done)
+        results = ((i, _sweep_rows(*a)) for i, a in enumerate(args))
     else:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = {pool.submit(_sweep_rows, sex, start, rows, refine): len(rows) for sex, start, rows in tasks}
-            for fut in as_completed(futures):
-                out += fut.result()
-                done += futures[fut]
-                report(done)
+        results = in_processes(_sweep_rows, args, workers)
+    for i, problems in results:
+        out += problems
+        done += len(tasks[i][2])
+        report(done)
     return sorted(out, key=lambda p: (SEXES.index(p["sex"]), p["row"]))
 
 
