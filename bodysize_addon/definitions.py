@@ -17,7 +17,7 @@ import numpy as np
 from scipy import sparse
 
 from .errors import BodysizeError
-from .gauges import Gauge, both_sides, vertex_row
+from .gauges import Gauge, both_sides, vertex_row, vertex_rows
 from .geometry import X_AXIS, Z_AXIS, Mesh, Section, align_about_z, back_tape, hull_perimeter, section
 from .keys import KEYS
 from .landmarks import load_landmarks
@@ -161,7 +161,7 @@ class Body:
     # -- building blocks ----------------------------------------------------------------
     def height(self, key: str, vertex: int) -> Gauge:
         """Height of a vertex above the floor (the lowest vertex)."""
-        return Gauge(key, "height", sparse.vstack([vertex_row(vertex), vertex_row(self.floor)]).tocsr())
+        return Gauge(key, "height", vertex_rows([vertex, self.floor]))
 
     def side_height(self, key: str, name: str) -> Gauge:
         """Mean height of the landmarks ``name.L`` and ``name.R``."""
@@ -171,7 +171,7 @@ class Body:
         """Mean straight distance between landmarks ``a.S`` and ``b.S`` over both sides."""
 
         def one(s):
-            rows = sparse.vstack([vertex_row(self.V[f"{a}.{s}"]), vertex_row(self.V[f"{b}.{s}"])]).tocsr()
+            rows = vertex_rows([self.V[f"{a}.{s}"], self.V[f"{b}.{s}"]])
             return Gauge(key, "distance", rows)
 
         return both_sides(key, one("L"), one("R"))
@@ -418,7 +418,7 @@ def wrist_girth(b: Body) -> Gauge:
 
 def shoulder_breadth(b: Body) -> Gauge:
     """Between the two acromia, along the left-right axis."""
-    acromia = sparse.vstack([vertex_row(b.V["acromion.L"]), vertex_row(b.V["acromion.R"])]).tocsr()
+    acromia = vertex_rows([b.V["acromion.L"], b.V["acromion.R"]])
     return Gauge("shoulder_breadth", "breadth", acromia, axis=b.x_in)
 
 

@@ -9,6 +9,7 @@ template topology.  Units: metres; vertices (13380, 3).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,12 +25,19 @@ Z_AXIS = np.array([0.0, 0.0, 1.0])
 
 
 def plane_basis(normal: np.ndarray) -> np.ndarray:
-    """(2, 3) orthonormal vectors spanning the plane perpendicular to ``normal``."""
-    n = normal / np.linalg.norm(normal)
-    helper = X_AXIS if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u = np.cross(n, helper)
-    u /= np.linalg.norm(u)
-    return np.stack([u, np.cross(n, u)])
+    """(2, 3) orthonormal vectors spanning the plane perpendicular to ``normal``.
+
+    u = n x (x axis, or the y axis when n is near x), then n x u.
+    """
+    # scalar arithmetic: np.cross and np.stack on 3-vectors cost ~0.2 ms a call here, and a
+    # refined body asks for a basis thousands of times
+    nx, ny, nz = (float(c) for c in normal)
+    s = math.sqrt(nx * nx + ny * ny + nz * nz)
+    nx, ny, nz = nx / s, ny / s, nz / s
+    ux, uy, uz = (0.0, nz, -ny) if abs(nx) < 0.9 else (-nz, 0.0, nx)
+    s = math.sqrt(ux * ux + uy * uy + uz * uz)
+    ux, uy, uz = ux / s, uy / s, uz / s
+    return np.array([[ux, uy, uz], [ny * uz - nz * uy, nz * ux - nx * uz, nx * uy - ny * ux]])
 
 
 def convex_hull(points2d: np.ndarray, what: str = "a measurement section is degenerate"):
@@ -92,7 +100,12 @@ def align_about_z(v: np.ndarray, ref_xy: np.ndarray, ref_centre: np.ndarray) -> 
 
 
 class Mesh:
-    """Edges and quad->edge table of a set of template vertices (all, or one body part)."""
+    """Edges and quad->edge table of a set of template vertices (all, or one body part).
+
+    edges (e, 2) and quads (q, 4) hold template vertex ids; ``verts`` (the
+    part's vertex ids, None for all) with ``local_quads`` / ``local_edges`` index
+    into them, so a section of a part only reads that part's vertices.
+    """
 
     def __init__(self, edges: np.ndarray, quads: np.ndarray, keep: np.ndarray | None = None):
         if keep is not None:
@@ -105,6 +118,12 @@ class Mesh:
         sides.sort(axis=-1)
         qcode = sides[..., 0] * N_VERTICES + sides[..., 1]
         self.quad_edges = np.searchsorted(code, qcode)  # (q, 4) into self.edges
+        if keep is None:
+            self.verts, self.local_quads, self.local_edges = None, quads, edges
+        else:
+            self.verts, inv = np.unique(np.concatenate([quads.ravel(), edges.ravel()]), return_inverse=True)
+            self.local_quads = np.ascontiguousarray(inv[: quads.size].reshape(quads.shape))
+            self.local_edges = inv[quads.size :].reshape(edges.shape)
 
 
 @dataclass
@@ -120,8 +139,10 @@ class Section:
         """(k', 13380) CSR for the points of the selected crossings."""
         e, t = self.edges[select], self.t[select]
         k = len(t)
-        r = np.repeat(np.arange(k), 2)
-        return sparse.csr_matrix((np.stack([1.0 - t, t], axis=1).ravel(), (r, e.ravel())), shape=(k, N_VERTICES))
+        data = np.empty(2 * k)
+        data[0::2], data[1::2] = 1.0 - t, t
+        # built as CSR directly (two entries a row, edges sorted): no COO conversion
+        return sparse.csr_matrix((data, e.ravel(), np.arange(0, 2 * k + 1, 2)), shape=(k, N_VERTICES))
 
     def points(self, v: np.ndarray, select) -> np.ndarray:
         """(k', 3) metres: the selected crossing points on vertices ``v``."""
@@ -150,21 +171,28 @@ def _components(n: int, a: np.ndarray, b: np.ndarray) -> tuple[int, np.ndarray]:
 
     The CSR matrix is built directly: scipy's COO -> CSR conversion and checks
     cost more than the search itself on these ~100-node graphs (half of a
-    section's time, and a refined body cuts ~800 sections).
+    section's time, and a refined body cuts ~800 sections).  It holds both
+    directions, and its strong components are the undirected ones: the
+    undirected search transposes the graph first, which costs more again.
     """
+    a, b = np.concatenate([a, b]), np.concatenate([b, a])
     order = np.argsort(a, kind="stable")
     indptr = np.zeros(n + 1, dtype=np.int32)
     np.cumsum(np.bincount(a, minlength=n), out=indptr[1:])
     graph = sparse.csr_matrix((np.ones(len(a)), b[order].astype(np.int32), indptr), shape=(n, n))
-    return connected_components(graph, directed=False)
+    return connected_components(graph, directed=True, connection="strong")
 
 
 def section(v: np.ndarray, normal: np.ndarray, point: np.ndarray, mesh: Mesh) -> Section:
     """Plane section of ``mesh`` by the plane through ``point`` with ``normal``, split into connected loops."""
-    # einsum, not BLAS: a threaded BLAS makes this tiny product slower on a busy machine
-    d = np.einsum("ij,j->i", v, normal) - point @ normal
-    corner = (d > 0)[mesh.quads]
-    hit = corner.any(axis=1) & ~corner.all(axis=1)
+    vv = v if mesh.verts is None else v[mesh.verts]
+    nx, ny, nz = (float(c) for c in normal)
+    # per column, not BLAS: a threaded BLAS makes this tiny product 100x slower on a busy machine
+    d = vv[:, 0] * nx + vv[:, 1] * ny + vv[:, 2] * nz - float(point @ normal)
+    corner = (d > 0)[mesh.local_quads]
+    # the four corner flags of a quad read as one 32-bit word: some but not all above the plane
+    word = corner.view(np.uint32).ravel()
+    hit = (word != 0) & (word != 0x01010101)
     corner = corner[hit]
     # quad side k joins corners k and k+1; the plane crosses it where their signs differ
     cross = corner != np.roll(corner, -1, axis=1)
@@ -179,6 +207,6 @@ def section(v: np.ndarray, normal: np.ndarray, point: np.ndarray, mesh: Mesh) ->
     other = local.ravel()
     ok = other >= 0
     n_comp, comp = _components(len(ids), first[ok], other[ok])
-    ee = mesh.edges[ids]
-    d0, d1 = d[ee[:, 0]], d[ee[:, 1]]
-    return Section(ee, d0 / (d0 - d1), comp, n_comp)
+    le = mesh.local_edges[ids]
+    d0, d1 = d[le[:, 0]], d[le[:, 1]]
+    return Section(mesh.edges[ids], d0 / (d0 - d1), comp, n_comp)
