@@ -36,9 +36,9 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse import csgraph
 from scipy.sparse import linalg as spla
-from scipy.spatial.transform import Rotation
 
-from .encoding import CODE_SIZE, ROTATION_COLUMNS, codec_tables, polar, rotation_log, stretch_matrices
+from . import quaternions
+from .encoding import CODE_SIZE, ROTATION_COLUMNS, codec_tables, polar, stretch_matrices
 from .errors import BodysizeError
 from .template import Template, load_template
 
@@ -180,31 +180,38 @@ class Decoder:
             raise BodysizeError("code contains NaN or infinite numbers")
         return c
 
-    def _mismatch(self, v: np.ndarray, rel: np.ndarray, edges) -> np.ndarray:
-        """Per dual edge, log((V_k R_e)^-1 V_j) expressed in the global frame: (len(edges), 3)."""
-        vj = v[self._ej[edges]]
-        d = np.swapaxes(v[self._ek[edges]] @ rel[edges], 1, 2) @ vj
-        return np.einsum("pab,pb->pa", vj, rotation_log(d))
+    def _mismatch(self, q: np.ndarray, rel: np.ndarray, edges) -> np.ndarray:
+        """Per dual edge, log((V_k R_e)^-1 V_j) expressed in the global frame: (len(edges), 3).
+
+        q: absolute rotations, rel: edge rotations, both (4, .) quaternions.  In
+        the global frame the mismatch is V_j (V_k R_e)^-1 (conjugated by V_j).
+        """
+        qk_re = quaternions.multiply(q[:, self._ek[edges]], rel[:, edges])
+        return quaternions.log(quaternions.multiply(q[:, self._ej[edges]], quaternions.conjugate(qk_re)))
 
     def _rotations(self, code: np.ndarray) -> np.ndarray:
+        # Quaternions throughout ((4, n), quaternions.py): the products over the 40,134 dual
+        # edges cost a fraction of the same products as 3x3 matrices.
         rv = code[:, ROTATION_COLUMNS].reshape(-1, 3)
         # An exact code has R_jk = R_kj^T; average the two estimates of each edge as
         # quaternions of matching sign (rotation vectors near pi may differ in sign).
-        qf = Rotation.from_rotvec(rv[self._pair_fwd]).as_quat()
-        qr = Rotation.from_rotvec(-rv[self._pair_rev]).as_quat()
-        qr *= np.where(np.einsum("pa,pa->p", qf, qr) < 0.0, -1.0, 1.0)[:, None]
-        rel = Rotation.from_quat(qf + qr).as_matrix()
-        down = rel[self._tree_edge]
-        down[self._tree_flip] = np.swapaxes(down[self._tree_flip], 1, 2)
-        v = np.empty((self.n_triangles, 3, 3))
-        v[self.root] = np.eye(3)
+        qf = quaternions.from_rotvec(rv[self._pair_fwd])
+        qr = quaternions.from_rotvec(-rv[self._pair_rev])
+        qr *= np.where(np.einsum("an,an->n", qf, qr) < 0.0, -1.0, 1.0)
+        rel = quaternions.normalised(qf + qr)
+        down = rel[:, self._tree_edge]
+        down[:3, self._tree_flip] *= -1.0  # the inverse rotation maps parent to child there
+        step = quaternions.right_matrices(down)  # (n_tree, 4, 4): q_child = q_parent down
+        q = np.empty((self.n_triangles, 4))
+        q[self.root] = (0.0, 0.0, 0.0, 1.0)
         child, parent, bounds = self._tree_child, self._tree_parent, self._level_bounds
         for a, b in zip(bounds[:-1], bounds[1:]):
-            v[child[a:b]] = v[parent[a:b]] @ down[a:b]
+            q[child[a:b]] = (step[a:b] @ q[parent[a:b], :, None])[:, :, 0]
+        q = np.ascontiguousarray(q.T)
         self.last_iterations, self.last_step = 0, 0.0
         self.last_costs = []
         # Tree edges match exactly after the integration: only the loose edges carry mismatch.
-        g = self._mismatch(v, rel, self._loose)
+        g = self._mismatch(q, rel, self._loose)
         div = self._div_loose
         for it in range(self.max_iter):
             self.last_costs.append(float(np.sum(g * g)))
@@ -213,39 +220,49 @@ class Decoder:
             # Gauss-Newton step: minimise sum_e |phi_j - phi_k + g_e|^2 with phi_root = 0.
             phi = np.zeros((self.n_triangles, 3))
             phi[self._free] = self._rot_lu.solve(np.asarray(div @ g))
-            v = Rotation.from_rotvec(phi).as_matrix() @ v
+            q = quaternions.multiply(quaternions.from_rotvec(phi), q)
             self.last_iterations = it + 1
             self.last_step = float(np.abs(phi).max())
             if self.last_step < self.tol or it + 1 == self.max_iter:
                 break
-            g, div = self._mismatch(v, rel, slice(None)), self._div
-        mean = polar(np.einsum("k,kab->ab", self._area, v))[0]
-        return mean.T @ v
+            g, div = self._mismatch(q, rel, slice(None)), self._div
+        v = quaternions.as_matrix(q)
+        return v, polar(np.einsum("k,kab->ab", self._area, v))[0]
 
     def absolute_rotations(self, code: np.ndarray) -> np.ndarray:
         """Per-triangle rotations V (n_t, 3, 3) from a code (n_t, 15), template orientation."""
-        return self._rotations(self._check_code(code, batch=False))
+        v, mean = self._rotations(self._check_code(code, batch=False))
+        return mean.T @ v
 
-    def solve_positions(self, gradients: np.ndarray) -> np.ndarray:
+    def solve_positions(self, gradients: np.ndarray, turn: np.ndarray | None = None) -> np.ndarray:
         """Vertices (n_v, 3) metres best matching deformation gradients (n_t, 3, 3).
 
         Least squares over all triangle edges, then translated so the centroid
-        is the template's.
+        is the template's.  ``turn`` (3, 3): the result for ``turn @ gradients``
+        (the solve commutes with a global rotation, which is cheaper on the
+        vertices than on every gradient).
         """
         target = (gradients @ np.swapaxes(self._template_edges, 1, 2)).swapaxes(1, 2).reshape(-1, 3)
         x = np.zeros((self.n_vertices, 3))
         x[1:] = self._pos_lu.solve(np.asarray(self._pos_rhs @ target))
-        return x - x.mean(axis=0) + self._centroid
+        x -= x.mean(axis=0)
+        if turn is not None:
+            x = x @ turn.T
+        return x + self._centroid
+
+    def _decode_one(self, c: np.ndarray) -> np.ndarray:
+        v, mean = self._rotations(c)
+        # the mean rotation is removed from the vertices (the template's orientation)
+        return self.solve_positions(v @ stretch_matrices(c), turn=mean.T)
 
     def decode(self, code: np.ndarray) -> np.ndarray:
         """One body: code (n_t, 15) -> vertices (n_v, 3) float64 metres, template frame."""
-        c = self._check_code(code, batch=False)
-        return self.solve_positions(self._rotations(c) @ stretch_matrices(c))
+        return self._decode_one(self._check_code(code, batch=False))
 
     def decode_many(self, codes: np.ndarray) -> np.ndarray:
         """A batch: codes (B, n_t, 15) -> vertices (B, n_v, 3) float64 metres."""
         c = self._check_code(codes, batch=True)
         out = np.empty((len(c), self.n_vertices, 3))
         for i, one in enumerate(c):
-            out[i] = self.solve_positions(self._rotations(one) @ stretch_matrices(one))
+            out[i] = self._decode_one(one)
         return out
