@@ -155,14 +155,36 @@ def polyline_value_grad(p: np.ndarray) -> tuple[float, np.ndarray]:
     return float(n.sum()) * 1000.0, G
 
 
+def hull_order(q: np.ndarray, guess: np.ndarray | None = None) -> np.ndarray:
+    """Counter-clockwise convex-hull vertex indices of (m, 2) points ``q``.
+
+    guess: the hull of the same points a moment ago (refinement moves them a
+    little per step); it is returned when it still is the hull, i.e. every point
+    lies on the inner side of every one of its edges (then the polygon is convex
+    and contains all points), which is ~5x cheaper to check than a new Qhull.
+    """
+    if guess is not None and len(guess) >= 3:
+        a = q[guess]
+        e = np.roll(a, -1, axis=0) - a
+        # (hull edge, point) cross products: >= 0 on or left of the edge
+        side = e[:, :1] * (q[:, 1] - a[:, 1:2]) - e[:, 1:] * (q[:, 0] - a[:, :1])
+        if side.min() >= -1e-14:  # m^2: a point 1e-13 m outside a 0.1 m edge changes nothing
+            return guess
+    return convex_hull(q, DEGENERATE).vertices
+
+
 def hull_value_grad(p: np.ndarray, basis: np.ndarray) -> tuple[float, np.ndarray]:
-    """Convex-hull perimeter of (m, 3) points in the plane of the (2, 3) ``basis``: (value mm, gradient (m, 3)).
+    """Convex-hull perimeter of (m, 3) points in the plane of the (2, 3) ``basis``: (value mm, gradient (m, 3))."""
+    q = p @ basis.T
+    return hull_value_grad_2d(q, hull_order(q), basis)
+
+
+def hull_value_grad_2d(q: np.ndarray, h: np.ndarray, basis: np.ndarray) -> tuple[float, np.ndarray]:
+    """(value mm, gradient (m, 3)) of the perimeter of hull ``h`` (:func:`hull_order`) of the points q (m, 2) = p @ basis.T.
 
     Only hull vertices move the perimeter; each moves both of its sides.
     """
-    G = np.zeros_like(p)
-    q = p @ basis.T
-    h = convex_hull(q, DEGENERATE).vertices  # counter-clockwise for 2-D input
+    G = np.zeros((len(q), 3))
     qh = q[h]
     to_next = qh - np.roll(qh, -1, axis=0)
     lengths = np.sqrt(np.einsum("ij,ij->i", to_next, to_next))

@@ -49,9 +49,9 @@ from scipy.sparse.linalg import splu
 from .definitions import get_measurer
 from .errors import BodysizeError
 from .gauges import (
-    gauge_gradient,
     height_value_grad,
-    hull_value_grad,
+    hull_order,
+    hull_value_grad_2d,
     leaf_value_grad,
     leaves,
     polyline_value_grad,
@@ -224,13 +224,16 @@ class _Term:
         self.basis = plane_basis(normal) if kind == "hull" else None
         self.axis, self.n_top, self.top, self.margin = axis, n_top, top, margin
         self.sl = slice(0, 0)
+        self.hull = None  # the hull of the last evaluation: usually still the hull at the next
 
     def value_grad(self, p: np.ndarray) -> tuple[float, np.ndarray]:
         """(value mm, gradient (m, 3)) at points p (m, 3) metres, from :mod:`.gauges`."""
         if self.kind == "height":
             return height_value_grad(p, self.n_top, self.top)
         if self.kind == "hull":
-            return hull_value_grad(p, self.basis)
+            q = p @ self.basis.T
+            self.hull = hull_order(q, self.hull)
+            return hull_value_grad_2d(q, self.hull, self.basis)
         if self.kind == "backline":
             # waist back length: the tape over the convex (back) side of the midline profile
             keep = back_tape(p @ self.basis.T)  # (y posterior, z)
@@ -419,6 +422,11 @@ class _RoundProblem:
             + [np.zeros(0, dtype=np.int64)]  # weight only: no gauge rows
         ).astype(np.int64)
         self.gauge_pts = 3 * sum(tm.sl.stop - tm.sl.start for tm in terms if tm.kind != "hinge")
+        # S (n_rows, gauge_pts): one entry per column, built once; each evaluation only sets its values
+        self.S = sparse.csr_matrix(
+            (np.ones(self.gauge_pts), (self.rows_of, np.arange(self.gauge_pts))), shape=(self.n_rows, self.gauge_pts)
+        )
+        self.S_order = np.argsort(self.rows_of, kind="stable")  # S.data[i] is gflat[S_order[i]]
         self.hinges = [tm for tm in terms if tm.kind == "hinge"]
         self.cache = {}
 
@@ -439,8 +447,8 @@ class _RoundProblem:
             vals[tm.row] += tm.factor * val
             gflat[off : off + G.size] = tm.factor * G.ravel()
             off += G.size
-        S = sparse.csr_matrix((gflat, (self.rows_of, np.arange(gauge_pts))), shape=(n_rows, gauge_pts))
-        jac = np.asarray(S @ Q[:gauge_pts])
+        self.S.data[:] = gflat[self.S_order]
+        jac = np.asarray(self.S @ Q[:gauge_pts])
         for tm in self.hinges:
             s = pts[tm.sl] @ tm.axis
             r = np.arange(tm.row, tm.row + len(s) - 1)
@@ -494,15 +502,15 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
     """
     n_t = len(keys)
     landmark_only = refiner.energy == "smooth"
-    cols = []  # raw basis columns (13380, 3) mm, smoothness not yet orthonormalised
-    images = []  # their A-images: ("dense", (13380, 3)) or ("field", ({vertex: 3-vector}, rest))
+    # raw basis columns (3 * 13380, nb) mm, smoothness not yet orthonormalised, kept as
+    # contiguous blocks of columns (one per round) and joined once per round
+    raw = np.zeros((3 * N_VERTICES, 0))
+    images = []  # the new columns' A-images (3 * 13380, k), one block per round
     if landmark_only:
         leaves0 = [_Leaf(leaf, x0) for g in gauges for leaf, _ in leaves(g)]
         S = _stretch_fields(leaves0, x0[:, 2])
-        AS = (refiner.A @ S.reshape(N_VERTICES, -1)).reshape(S.shape)
-        for j in range(S.shape[2]):
-            cols.append(S[:, :, j])
-            images.append(AS[:, :, j])
+        raw = S.reshape(3 * N_VERTICES, S.shape[2])
+        images.append((refiner.A @ S.reshape(N_VERTICES, -1)).reshape(raw.shape))
     band = np.zeros(n_t) if slack is None else slack
     d = np.zeros((N_VERTICES, 3))
     c = np.zeros(0)  # d = raw @ c
@@ -534,15 +542,15 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
         new = refiner.green(fields)
         stats["solve_s"] += time.perf_counter() - t0
         n_old = M.shape[0]  # columns whose smoothness products are known
-        for j, fld in enumerate(fields):
-            cols.append(new[:, :, j])
-            images.append(_field_dense(fld))
-        nb = len(cols)
+        raw = np.hstack([raw, new.reshape(3 * N_VERTICES, len(fields))])
+        if fields:
+            images.append(np.stack([_field_dense(fld) for fld in fields], axis=-1).reshape(-1, len(fields)))
+        nb = raw.shape[1]
         if nb == 0:  # no gauge responds to any displacement: nothing to do
             break
-        raw = np.stack(cols, axis=-1).reshape(-1, nb)
         # M = raw^T A raw from the (sparse) A-images: no dense 40,140 x nb x nb product
-        img = np.stack(images[n_old:], axis=-1).reshape(-1, nb - n_old) if nb > n_old else np.zeros((raw.shape[0], 0))
+        img = np.hstack(images) if images else np.zeros((raw.shape[0], 0))
+        images = []
         M_new = _sparse_cols(img).T @ raw  # (new, nb)
         M_full = np.zeros((nb, nb))
         M_full[:n_old, :n_old] = M
@@ -718,7 +726,7 @@ def refine(
         gauges = [all_gauges[k] for k in keys]
     if info is not None:
         info.update(measured=out_values, kept_start=bool(kept), kept_start_reason=reason, gauges=located)
-        vals = np.array([gauge_gradient(g, out)[0] for g in gauges])
+        vals = np.array([g.evaluate(out) for g in gauges])
         fit = float(np.sum(w * (vals - t) ** 2))
         smooth = refiner.energy_of(d)
         info.update(
