@@ -128,3 +128,21 @@ def test_bad_input(bodies):
         refine(v, {"waist_girth": 700.0}, energy="elastic")
     with pytest.raises(BodysizeError, match="13380"):
         refine(v[:100], {"waist_girth": 700.0})
+
+
+def test_a_hull_is_reused_only_while_it_still_is_the_hull():
+    from scipy.spatial import ConvexHull
+
+    from bodysize_addon.gauges import hull_order
+
+    rng = np.random.default_rng(5)
+    q = rng.normal(size=(80, 2))
+    h = hull_order(q)
+    assert hull_order(q + 1e-9 * rng.normal(size=q.shape), h) is h  # a tiny step keeps it
+    inner = np.setdiff1d(np.arange(len(q)), h)[0]
+    moved = q.copy()
+    moved[inner] = 3.0 * np.abs(q).max() * np.array([1.0, 1.0])  # an inner point now sticks out
+    h2 = hull_order(moved, h)
+    assert inner in h2
+    closed = moved[np.r_[h2, h2[0]]]
+    assert np.linalg.norm(np.diff(closed, axis=0), axis=1).sum() == pytest.approx(ConvexHull(moved).area, rel=1e-12)
