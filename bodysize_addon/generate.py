@@ -52,6 +52,9 @@ PREDICTED_TOLERANCE_MM = 15.0
 REFINE_TOLERANCE_MM = 1.0  # a key this close to its target (or its band) needs no further pass
 PREDICTED_OVERSHOOT_MM = 5.0  # a predicted key this far outside its band is worth another pass
 EXTRA_REFINE_PASSES = 2
+# once every given value is within MISS_WARNING_MM, a pass that brought the objective down by
+# less than this share is the last: further passes creep (~0.05 mm each) at ~1 s apiece
+PASS_MIN_GAIN = 0.1
 GIVEN_ONLY_PREDICTED_WEIGHT = 0.02  # predicted keys' weight in the last pass for missed given keys
 MISS_WARNING_MM = 2.0  # a given value missed by more than this is named in the warnings
 FALLBACK_BLENDS = (0.5, 0.0)  # shares of the (scaled) targets' distance from the mean tried after a failed decode
@@ -374,9 +377,10 @@ class Generator:
                 kw = {k: weights[k] for k in pass_keys}
                 sub_t, sub_s = {k: targets[k] for k in pass_keys}, {k: rslack[k] for k in pass_keys}
                 best = objective(measured, sub_t, kw, sub_s)
+                gain = None  # the last pass's share of the objective taken off
                 for _ in range(1 + EXTRA_REFINE_PASSES):
                     miss = [k for k in pass_keys if abs(measured[k] - pred.values[k]) > slack[k] + tol[k]]
-                    if not miss:
+                    if not miss or (gain is not None and gain < PASS_MIN_GAIN and not given_missed(measured)):
                         break
                     new, new_measured, info = refined_body(vertices, kw)
                     if new_measured is None or info.get("kept_start"):
@@ -384,9 +388,19 @@ class Generator:
                     score = objective(new_measured, sub_t, kw, sub_s)
                     if score >= best or (keep is not None and not keep(measured, new_measured)):
                         break
+                    gain = (best - score) / best
                     vertices, measured, best = place_on_floor(new), new_measured, score
                     gauges = info["gauges"]  # a tape is the same after the move to the floor
                 return vertices, measured
+
+            def given_missed(measured):
+                # a given value outside the warning band (a given weight: outside its share)
+                return any(
+                    abs(measured[k] - targets[k])
+                    > (MISS_WARNING_WEIGHT * targets[k] if k == WEIGHT else MISS_WARNING_MM)
+                    for k in rkeys
+                    if source[k] == "input"
+                )
 
             # A predicted weight is derived from the other values: pulled on from the start, its
             # term can hold a far-off body back while the tapes are still centimetres away and
@@ -394,7 +408,9 @@ class Generator:
             # joins only once the 26 are refined, and only when the mass is outside its band.
             late_weight = WEIGHT in rkeys and source[WEIGHT] != "input"
             vertices, measured = passes([k for k in rkeys if not (late_weight and k == WEIGHT)], vertices, measured)
-            if late_weight:
+            if late_weight and (
+                abs(measured[WEIGHT] - pred.values[WEIGHT]) > slack[WEIGHT] + tol[WEIGHT] or given_missed(measured)
+            ):
                 given_now = {k: targets[k] for k in rkeys if source[k] == "input"}
                 hit_band = {k: REFINE_TOLERANCE_MM for k in given_now}
 

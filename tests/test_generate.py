@@ -182,3 +182,27 @@ def test_a_back_length_no_tape_can_be_is_missed_alone():
     assert max(map(abs, others.values())) < 2.0, others
     assert body.warnings[-1].startswith("waist_back_length missed by +1")
     assert "no tape down the back is shorter than cervicale_height - waist_height, 435" in body.warnings[-1]
+
+
+def test_passes_stop_when_they_only_creep(monkeypatch):
+    """Held-out ANSUR II woman #3: after the first passes every value is within 2 mm and the back
+    length creeps down ~0.01 mm a pass; the passes stop there (they went on to six refinements,
+    ~1 s each, for 1.72 -> 1.65 mm) and every value stays within 2 mm."""
+    import bodysize_addon.refine as refine_module
+    from bodysize_addon.generate import Generator
+
+    values = (1665, 1426, 1372, 1178, 995, 851, 775, 452, 326, 254, 430, 561, 394, 1065, 925, 1088, 693, 412,
+              230, 362, 302, 164, 394, 312, 330, 374)  # fmt: skip
+    given = dict(zip(KEYS, map(float, values)))
+    calls = []
+    real = refine_module.refine
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(refine_module, "refine", counted)
+    body = Generator("female").generate(given)
+    assert len(calls) <= 3
+    misses = {k: round(body.measured[k] - given[k], 2) for k in KEYS}
+    assert max(map(abs, misses.values())) < 2.0, misses
