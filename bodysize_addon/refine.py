@@ -244,10 +244,13 @@ class _Term:
         return leaf_value_grad(self, p)
 
 
-def _back_profile(x: np.ndarray) -> tuple[sparse.csr_matrix, np.ndarray]:
-    """All back-midline profile points of measure's waist back length (not only the current tape's), and the (2, 3) (posterior, up) basis."""
+def _back_profile(aligned: tuple[np.ndarray, np.ndarray]) -> tuple[sparse.csr_matrix, np.ndarray]:
+    """All back-midline profile points of measure's waist back length (not only the current tape's), and the (2, 3) (posterior, up) basis.
+
+    aligned: the body's (vertices, rot) from :meth:`.definitions.Measurer.align`.
+    """
     ms = get_measurer()
-    v, rot = ms.align(x)
+    v, rot = aligned
     return ms.back_profile(v, ms.lm.vertices), np.stack([rot[1], Z_UP])
 
 
@@ -264,6 +267,13 @@ def _terms(keys, gauges, x):
 
     lm = load_landmarks()
     z = x[:, 2]
+    aligned = []  # (aligned vertices, rot), the back profile's and the hinge's frame: aligned once, when needed
+
+    def frame():
+        if not aligned:
+            aligned.append(get_measurer().align(x))
+        return aligned[0]
+
     terms, hinges = [], []
     n_t = len(keys)
     hinge_rows = 0
@@ -271,7 +281,7 @@ def _terms(keys, gauges, x):
         for leaf, f in leaves(g):
             if k == "waist_back_length" and leaf.kind == "polyline":
                 try:
-                    rows, basis = _back_profile(x)
+                    rows, basis = _back_profile(frame())
                 except (BodysizeError, ValueError, IndexError):
                     rows = None
                 if rows is not None:
@@ -300,7 +310,7 @@ def _terms(keys, gauges, x):
             if k == "buttock_height" and not hinges:
                 c = lm.candidates["buttock"]
                 c = c[c != top]
-                axis = get_measurer().align(x)[1][1]  # the aligned frame's y (posterior) in the body's frame
+                axis = frame()[1][1]  # the aligned frame's y (posterior) in the body's frame
                 hinges.append(
                     _Term(n_t + hinge_rows, 1.0, "hinge", vertex_rows(np.r_[top, c]), axis=axis, margin=HINGE_MARGIN_MM)
                 )
