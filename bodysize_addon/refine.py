@@ -420,7 +420,9 @@ class _RoundProblem:
         nb = raw.shape[1]
         self.terms, self.n_t, self.t, self.sw, self.band = terms, n_t, t, sw, band
         self.x0, self.mass = x0, mass
-        self.rawT = raw @ T if mass is not None else None  # (3 * 13380, nz) mm per unit z
+        # the mass moves every vertex: raw (3 * 13380, nb) mm per unit of c = T z, kept (not raw @ T,
+        # a 40,140 x nb x nz product per round) and applied as two matrix-vector products per evaluation
+        self.raw, self.T = (raw, T) if mass is not None else (None, None)
         self.mcache = {}
         P_all = sparse.vstack([tm.P for tm in terms]).tocsr() if terms else sparse.csr_matrix((0, N_VERTICES))
         self.p0 = P_all @ x0  # (Np, 3) metres
@@ -473,10 +475,13 @@ class _RoundProblem:
         mass, cache = self.mass, self.mcache
         if cache.get("z") is not None and np.array_equal(cache["z"], z):
             return cache["out"]
-        xz = self.x0 + 1e-3 * (self.rawT @ z).reshape(N_VERTICES, 3)
+        xz = self.x0 + 1e-3 * (self.raw @ (self.T @ z)).reshape(N_VERTICES, 3)
         vol, grad = body_volume_gradient(xz)
         k = mass["density"] / MASS_SCALE_KG
-        out = (np.array([k * vol - mass["target"] / MASS_SCALE_KG]), (1e-3 * k) * (grad.reshape(1, -1) @ self.rawT))
+        out = (
+            np.array([k * vol - mass["target"] / MASS_SCALE_KG]),
+            (1e-3 * k) * ((grad.ravel() @ self.raw) @ self.T)[None],
+        )
         cache["z"], cache["out"] = z.copy(), out
         return out
 

@@ -19,8 +19,11 @@ densities comes from one of these sub-commands (held-out people = the seeded
                  the given weight, given measurements' errors, the other 26 measured on the
                  body vs the person, and generate's CPU time (process time: the machine is
                  shared, wall time is not comparable) with and without the weight term.
+``cost``         where the weight term's time goes: per body, refine calls, least-squares
+                 time and evaluations, and the time in the mass residual (exact volume and
+                 gradient), with and without the term (held-out people given stature + weight).
 
-Usage: .venv/bin/python scripts/weight_report.py {table,bodies,fit-density,mass,hit} [options]
+Usage: .venv/bin/python scripts/weight_report.py {table,bodies,fit-density,mass,hit,cost} [options]
 """
 
 from __future__ import annotations
@@ -286,6 +289,61 @@ def hit_report(data_dir=None, n: int = 20, seed: int = 0) -> str:
     return "\n".join(lines)
 
 
+# -------------------------------------------------------------------------------- cost
+def cost_report(data_dir=None, n: int = 5, seed: int = 0) -> str:
+    """Per body (process time, s): generate, refine, least squares, mass residual; refine calls, evaluations."""
+    import bodysize_addon.refine as refine_module
+    from bodysize_addon.generate import Generator
+
+    counts = {}
+    real_refine, real_mass = refine_module.refine, refine_module._RoundProblem.mass_at
+
+    def refine(*args, **kwargs):
+        info = kwargs["info"]  # generate always asks for it
+        c0 = time.process_time()
+        out = real_refine(*args, **kwargs)
+        counts["refine"] += time.process_time() - c0
+        counts["calls"] += 1
+        counts["lsq"] += info.get("lsq_s", 0.0)  # wall time inside refine: the process is single-threaded here
+        counts["nfev"] += info.get("nfev", 0)
+        return out
+
+    def mass_at(problem, z):
+        c0 = time.process_time()
+        out = real_mass(problem, z)
+        counts["mass"] += time.process_time() - c0
+        return out
+
+    refine_module.refine, refine_module._RoundProblem.mass_at = refine, mass_at
+    lines = [
+        "| sex | weight term | n | generate s | refine s | refine calls | least squares s | evaluations | mass residual s |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    try:
+        for sex in SEXES:
+            rows, _, train, test = people(sex, data_dir)
+            use = subsample(test, n, seed)
+            model = MeasurementModel.fit(rows[train])
+            gen = Generator(sex)
+            for with_term in (True, False):
+                counts.update(refine=0.0, calls=0, lsq=0.0, nfev=0, mass=0.0)
+                total = 0.0
+                for r in use:
+                    given = {k: float(rows[r, model.index[k]]) for k in ("stature", WEIGHT)}
+                    c0 = time.process_time()
+                    gen.generate(given, refine_weight=with_term)
+                    total += time.process_time() - c0
+                m = len(use)
+                lines.append(
+                    f"| {sex} | {'yes' if with_term else 'no'} | {m} | {total / m:.2f} | {counts['refine'] / m:.2f} "
+                    f"| {counts['calls'] / m:.1f} | {counts['lsq'] / m:.2f} | {counts['nfev'] / m:.1f} "
+                    f"| {counts['mass'] / m:.2f} |"
+                )
+    finally:
+        refine_module.refine, refine_module._RoundProblem.mass_at = real_refine, real_mass
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="cmd", required=True)
@@ -302,6 +360,8 @@ def main(argv=None) -> int:
     )
     h = sub.add_parser("hit", help="given weight: realised mass, given lengths, the other 26, time")
     h.add_argument("--n", type=int, default=20, help="held-out people per sex (seeded subset)")
+    c = sub.add_parser("cost", help="where the weight term's time goes (stature + weight given)")
+    c.add_argument("--n", type=int, default=5, help="held-out people per sex (seeded subset)")
     for p in (parser,):
         p.add_argument("--data-dir", type=Path, default=None, help="folder of the ANSUR II CSVs")
     args = parser.parse_args(argv)
@@ -318,6 +378,8 @@ def main(argv=None) -> int:
         print(mass_report(args.data_dir, args.n_default))
     elif args.cmd == "hit":
         print(hit_report(args.data_dir, args.n))
+    elif args.cmd == "cost":
+        print(cost_report(args.data_dir, args.n))
     return 0
 
 
