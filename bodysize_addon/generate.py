@@ -18,7 +18,11 @@ model, the measurement model, the decoder's factorisations) so that each
    weight 1.0, predicted ones with weight 0.5 and only when missed by > 15 mm;
    a given back length shorter than cervicale - waist height, which no tape
    can be, is refined towards that drop (``_tapeable_back``) so that it does
-   not bend the given heights and girths.
+   not bend the given heights and girths.  Refinement is repeated from the
+   refined body while a key misses (tapes re-located there), at most
+   ``1 + EXTRA_REFINE_PASSES`` times, and no more once every given value is
+   within ``MISS_WARNING_MM`` and a pass took less than ``PASS_MIN_GAIN`` off
+   the objective.
 
 Any input that passes validation (:func:`.keys.check_values` and the joint rules
 of :func:`.inputs.check_consistent`) yields a body: a decoded body that is
