@@ -189,7 +189,11 @@ class Decoder:
         qk_re = quaternions.multiply(q[:, self._ek[edges]], rel[:, edges])
         return quaternions.log(quaternions.multiply(q[:, self._ej[edges]], quaternions.conjugate(qk_re)))
 
-    def _rotations(self, code: np.ndarray) -> np.ndarray:
+    def _rotations(self, code: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(V (n_t, 3, 3) as solved, root pinned; their area-weighted mean rotation (3, 3)).
+
+        ``mean.T @ V`` are the rotations in the template's orientation.
+        """
         # Quaternions throughout ((4, n), quaternions.py): the products over the 40,134 dual
         # edges cost a fraction of the same products as 3x3 matrices.
         rv = code[:, ROTATION_COLUMNS].reshape(-1, 3)

@@ -161,7 +161,8 @@ def hull_order(q: np.ndarray, guess: np.ndarray | None = None) -> np.ndarray:
     guess: the hull of the same points a moment ago (refinement moves them a
     little per step); it is returned when it still is the hull, i.e. every point
     lies on the inner side of every one of its edges (then the polygon is convex
-    and contains all points), which is ~5x cheaper to check than a new Qhull.
+    and contains all points), which costs about half a new Qhull
+    (``scripts/bench_refine.py`` times both).
     """
     if guess is not None and len(guess) >= 3:
         a = q[guess]

@@ -422,7 +422,7 @@ class _RoundProblem:
         self.x0, self.mass = x0, mass
         # the mass moves every vertex: raw (3 * 13380, nb) mm per unit of c = T z, kept (not raw @ T,
         # a 40,140 x nb x nz product per round) and applied as two matrix-vector products per evaluation
-        self.raw, self.T = (raw, T) if mass is not None else (None, None)
+        self.raw, self.T = raw, T
         self.mcache = {}
         P_all = sparse.vstack([tm.P for tm in terms]).tocsr() if terms else sparse.csr_matrix((0, N_VERTICES))
         self.p0 = P_all @ x0  # (Np, 3) metres
