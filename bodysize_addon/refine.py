@@ -69,9 +69,12 @@ GAMMA_BILAPLACIAN = 0.05  # thin-plate weight of energy="smooth"
 EPS = 1e-6  # pins the free translation so the smoothness matrix is invertible
 ENERGIES = ("smooth", "paper")
 MAX_ROUNDS = 3
-TOL_MM = 0.2  # a round is enough once every weighted residual is below this
-FTOL = 1e-8
-TR_SOLVER = "lsmr"
+TOL_MM = 0.5  # a round is enough once every re-located tape agrees with the fixed one this closely (mm)
+# least squares stops once a step takes less than this share off the cost (ftol; xtol and gtol
+# alike): gauges are piecewise smooth (hulls, dead zones), and below it the steps only zig-zag
+# along a kink, ~0.001 mm apiece
+FTOL = 1e-4
+TR_SOLVER = "exact"
 KNOT_GAP_MM = 20.0  # height landmarks closer than this share one stretch knot
 FLOOR_BAND_MM = 15.0  # vertices this close to the floor (crown) may become the lowest (highest) one
 HINGE_MARGIN_MM = 0.5  # the located buttock stays this much more posterior than the other candidates
@@ -81,6 +84,11 @@ GREEN_CACHE = 256  # scalar Green's functions of landmark vertices kept per temp
 # A mass residual of 1 is this many kg: 0.1 kg ~ 1 mm, so 1 % of a 70 kg body weighs like a 7 mm miss
 # (a uniform 0.55 mm inflation of a 1.8 m^2 skin adds 1 kg).
 MASS_SCALE_KG = 0.1
+# Within a round the mass is a linear model in z, re-made at the solution until the exact mass
+# there agrees with it this closely (kg): the exact mass moves every vertex (~10 ms), the model
+# costs nothing, and the volume's curvature over one round's step is a few tenths of a kg.
+MASS_MODEL_TOL_KG = 0.02
+MASS_MODEL_UPDATES = 4
 WEIGHT_KEY = "weight"
 
 
@@ -412,7 +420,8 @@ class _RoundProblem:
 
     Residuals: weighted gauge misses (dead-zoned by ``band``), hinge violations,
     the body's mass (``mass``: None or {"target" kg, "sw", "slack" kg, "density"
-    kg/m^3}; in MASS_SCALE_KG units) and z itself (the smoothness energy is
+    kg/m^3}; in MASS_SCALE_KG units; a linear model in z, made exact at a point by
+    :meth:`linearize_mass`) and z itself (the smoothness energy is
     |z|^2 in this basis).
     """
 
@@ -423,7 +432,7 @@ class _RoundProblem:
         # the mass moves every vertex: raw (3 * 13380, nb) mm per unit of c = T z, kept (not raw @ T,
         # a 40,140 x nb x nz product per round) and applied as two matrix-vector products per evaluation
         self.raw, self.T = raw, T
-        self.mcache = {}
+        self.mass_ref, self.n_mass_exact = None, 0
         P_all = sparse.vstack([tm.P for tm in terms]).tocsr() if terms else sparse.csr_matrix((0, N_VERTICES))
         self.p0 = P_all @ x0  # (Np, 3) metres
         self.Q = ((P_all @ raw.reshape(N_VERTICES, -1)).reshape(-1, nb)) @ T  # (3 Np, nz) mm per unit z
@@ -470,20 +479,36 @@ class _RoundProblem:
         cache["z"], cache["out"] = z.copy(), (vals, jac)
         return vals, jac
 
-    def mass_at(self, z):
-        """(mass residual (1,) in MASS_SCALE_KG units before the dead zone, its gradient (1, nz))."""
-        mass, cache = self.mass, self.mcache
-        if cache.get("z") is not None and np.array_equal(cache["z"], z):
-            return cache["out"]
+    def mass_exact(self, z):
+        """(mass residual (1,) in MASS_SCALE_KG units before the dead zone, its gradient (1, nz)) at z, exact."""
+        mass = self.mass
         xz = self.x0 + 1e-3 * (self.raw @ (self.T @ z)).reshape(N_VERTICES, 3)
         vol, grad = body_volume_gradient(xz)
         k = mass["density"] / MASS_SCALE_KG
-        out = (
+        self.n_mass_exact += 1
+        return (
             np.array([k * vol - mass["target"] / MASS_SCALE_KG]),
             (1e-3 * k) * ((grad.ravel() @ self.raw) @ self.T)[None],
         )
-        cache["z"], cache["out"] = z.copy(), out
-        return out
+
+    def linearize_mass(self, z) -> float:
+        """Re-make the mass model at z (exact value and gradient there); returns its residual (MASS_SCALE_KG units)."""
+        r, J = self.mass_exact(z)
+        self.mass_ref = (z.copy(), r, J)
+        return float(r[0])
+
+    def mass_start(self, z):
+        """z moved the shortest way onto the mass model's band (the model made at z): a start that
+        spares the trust region the steps of growing towards a mass several kg off."""
+        r = self.linearize_mass(z)
+        J = self.mass_ref[2][0]
+        excess = np.sign(r) * max(abs(r) - self.mass["slack"] / MASS_SCALE_KG, 0.0)
+        return z - (excess / float(J @ J)) * J if excess and J.any() else z
+
+    def mass_at(self, z):
+        """(mass residual (1,) in MASS_SCALE_KG units before the dead zone, its gradient (1, nz)) of the model."""
+        z_ref, r, J = self.mass_ref
+        return r + J @ (z - z_ref), J
 
     def fun(self, z):
         n_t, wh = self.n_t, math.sqrt(HINGE_WEIGHT)
@@ -503,6 +528,24 @@ class _RoundProblem:
             r, Jm = self.mass_at(z)
             blocks.append(self.mass["sw"] * _dead_zone(r, self.mass["slack"] / MASS_SCALE_KG)[1][:, None] * Jm)
         return np.vstack(blocks + [np.eye(len(z))])
+
+
+def _least_squares(problem: _RoundProblem, start: np.ndarray):
+    """scipy's least_squares result of one round's problem from the coefficients ``start`` (nz,)."""
+    # the Jacobian is small and dense ((rows + nz) x nz): exact trust-region steps cost less than
+    # the extra evaluations of lsmr's inexact ones (each evaluation re-measures every tape)
+    return least_squares(
+        problem.fun,
+        start,
+        jac=problem.jac,
+        method="trf",
+        x_scale="jac",
+        tr_solver=TR_SOLVER,
+        ftol=FTOL,
+        xtol=FTOL,
+        gtol=FTOL,
+        max_nfev=100,
+    )
 
 
 def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, slack=None, mass=None):
@@ -551,8 +594,8 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
         t0 = time.perf_counter()
         fields = [_basis_field(g, x, landmark_only) for g, m in zip(gauges, miss) if m]
         if mass is not None and rnd == 0:
-            # the smooth inflation A^-1 dV/dx: the volume's own direction (the mass is
-            # evaluated exactly on every body, so later rounds need no new one)
+            # the smooth inflation A^-1 dV/dx: the volume's own direction (the mass model is
+            # re-made at each round's solution, so later rounds need no new one)
             fields.append(({}, body_volume_gradient(x0)[1]))
         new = refiner.green(fields)
         stats["solve_s"] += time.perf_counter() - t0
@@ -581,25 +624,22 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
         problem = _RoundProblem(terms, n_t, n_hinge, x0, raw, T, t, sw, band, mass)
 
         t0 = time.perf_counter()
-        sol = least_squares(
-            problem.fun,
-            z0,
-            jac=problem.jac,
-            method="trf",
-            x_scale="jac",
-            tr_solver=TR_SOLVER if len(z0) > 1 else "exact",
-            ftol=FTOL,
-            xtol=FTOL,
-            gtol=FTOL,
-            max_nfev=100,
-        )
-        stats["lsq_s"] += time.perf_counter() - t0
+        sol = _least_squares(problem, z0 if mass is None else problem.mass_start(z0))
         stats["nfev"] += sol.nfev
+        for _ in range(0 if mass is None else MASS_MODEL_UPDATES):
+            # the model was made at the start: re-make it at the solution until it agrees there
+            model = float(problem.mass_at(sol.x)[0][0])
+            if abs(problem.linearize_mass(sol.x) - model) * MASS_SCALE_KG <= MASS_MODEL_TOL_KG:
+                break
+            sol = _least_squares(problem, sol.x)
+            stats["nfev"] += sol.nfev
+        stats["mass_evals"] += problem.n_mass_exact
+        stats["lsq_s"] += time.perf_counter() - t0
         stats["rounds"] = rnd + 1
         c = T @ sol.x
         d = (raw @ c).reshape(N_VERTICES, 3)
         predicted = problem.gauges_at(sol.x)[0][:n_t]
-        if n_t == 0:  # weight only: the mass is exact on every body, one round is the answer
+        if n_t == 0:  # weight only: the mass is exact at the solution, one round is the answer
             break
     return d, gauges
 
@@ -699,7 +739,7 @@ def refine(
         raise BodysizeError(f"unknown refinement energy {energy!r}; expected one of {', '.join(ENERGIES)}")
     if isinstance(max_rounds, bool) or not isinstance(max_rounds, int) or max_rounds < 1:
         raise BodysizeError(f"max_rounds must be a positive integer, got {max_rounds!r}")
-    stats = {"solve_s": 0.0, "lsq_s": 0.0, "locate_s": 0.0, "nfev": 0, "rounds": 0}
+    stats = {"solve_s": 0.0, "lsq_s": 0.0, "locate_s": 0.0, "nfev": 0, "mass_evals": 0, "rounds": 0}
     start = time.perf_counter()
     band = None
     if slack:

@@ -20,8 +20,9 @@ densities comes from one of these sub-commands (held-out people = the seeded
                  body vs the person, and generate's CPU time (process time: the machine is
                  shared, wall time is not comparable) with and without the weight term.
 ``cost``         where the weight term's time goes: per body, refine calls, least-squares
-                 time and evaluations, and the time in the mass residual (exact volume and
-                 gradient), with and without the term (held-out people given stature + weight).
+                 time and evaluations, and the exact masses (volume and gradient through the
+                 basis; refinement's mass is a linear model re-made from them), with and
+                 without the term (held-out people given stature + weight).
 
 Usage: .venv/bin/python scripts/weight_report.py {table,bodies,fit-density,mass,hit,cost} [options]
 """
@@ -245,10 +246,21 @@ def _default_generator_mass(sex, rows, idx, n, seed):
 
 
 # -------------------------------------------------------------------------------- hit
-def hit_report(data_dir=None, n: int = 20, seed: int = 0) -> str:
-    """Held-out people given stature + weight (and + 4 torso keys): is the weight hit, how good are the others."""
+def warmed_generator(sex: str, rows: np.ndarray, train: np.ndarray):
+    """A Generator that has made one body with and one without the weight term (a training person's
+    stature + weight): its one-time set-up (caches of Green's functions, the volume's caps) is not
+    billed to whichever column of a timing comes first."""
     from bodysize_addon.generate import Generator
 
+    gen = Generator(sex)
+    given = {"stature": float(rows[train[0], 0]), WEIGHT: float(rows[train[0], -1])}
+    for with_term in (True, False):
+        gen.generate(given, refine_weight=with_term)
+    return gen
+
+
+def hit_report(data_dir=None, n: int = 20, seed: int = 0) -> str:
+    """Held-out people given stature + weight (and + 4 torso keys): is the weight hit, how good are the others."""
     lines = [
         "| sex | given | n | max / mean abs(mass - weight) | same without the weight term "
         "| max given-length error | other measurements on the body (mean abs) | without the weight term "
@@ -259,7 +271,7 @@ def hit_report(data_dir=None, n: int = 20, seed: int = 0) -> str:
         rows, _, train, test = people(sex, data_dir)
         use = subsample(test, n, seed)
         model = MeasurementModel.fit(rows[train])
-        gen = Generator(sex)
+        gen = warmed_generator(sex, rows, train)
         for name, given_keys in TABLE_CASES[1::2]:
             rel, gerr, oerr, gauss, t_with, t_without = [], [], [], [], [], []
             rel_without, oerr_without = [], []
@@ -291,12 +303,11 @@ def hit_report(data_dir=None, n: int = 20, seed: int = 0) -> str:
 
 # -------------------------------------------------------------------------------- cost
 def cost_report(data_dir=None, n: int = 5, seed: int = 0) -> str:
-    """Per body (process time, s): generate, refine, least squares, mass residual; refine calls, evaluations."""
+    """Per body (process time, s): generate, refine, least squares, exact masses; refine calls, evaluations."""
     import bodysize_addon.refine as refine_module
-    from bodysize_addon.generate import Generator
 
-    counts = {}
-    real_refine, real_mass = refine_module.refine, refine_module._RoundProblem.mass_at
+    counts = dict(refine=0.0, calls=0, lsq=0.0, nfev=0, mass=0.0, mass_n=0)
+    real_refine, real_mass = refine_module.refine, refine_module._RoundProblem.mass_exact
 
     def refine(*args, **kwargs):
         info = kwargs["info"]  # generate always asks for it
@@ -308,25 +319,26 @@ def cost_report(data_dir=None, n: int = 5, seed: int = 0) -> str:
         counts["nfev"] += info.get("nfev", 0)
         return out
 
-    def mass_at(problem, z):
+    def mass_exact(problem, z):
         c0 = time.process_time()
         out = real_mass(problem, z)
         counts["mass"] += time.process_time() - c0
+        counts["mass_n"] += 1
         return out
 
-    refine_module.refine, refine_module._RoundProblem.mass_at = refine, mass_at
+    refine_module.refine, refine_module._RoundProblem.mass_exact = refine, mass_exact
     lines = [
-        "| sex | weight term | n | generate s | refine s | refine calls | least squares s | evaluations | mass residual s |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| sex | weight term | n | generate s | refine s | refine calls | least squares s | evaluations | exact masses | exact mass s |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     try:
         for sex in SEXES:
             rows, _, train, test = people(sex, data_dir)
             use = subsample(test, n, seed)
             model = MeasurementModel.fit(rows[train])
-            gen = Generator(sex)
+            gen = warmed_generator(sex, rows, train)
             for with_term in (True, False):
-                counts.update(refine=0.0, calls=0, lsq=0.0, nfev=0, mass=0.0)
+                counts.update(refine=0.0, calls=0, lsq=0.0, nfev=0, mass=0.0, mass_n=0)
                 total = 0.0
                 for r in use:
                     given = {k: float(rows[r, model.index[k]]) for k in ("stature", WEIGHT)}
@@ -337,10 +349,10 @@ def cost_report(data_dir=None, n: int = 5, seed: int = 0) -> str:
                 lines.append(
                     f"| {sex} | {'yes' if with_term else 'no'} | {m} | {total / m:.2f} | {counts['refine'] / m:.2f} "
                     f"| {counts['calls'] / m:.1f} | {counts['lsq'] / m:.2f} | {counts['nfev'] / m:.1f} "
-                    f"| {counts['mass'] / m:.2f} |"
+                    f"| {counts['mass_n'] / m:.1f} | {counts['mass'] / m:.2f} |"
                 )
     finally:
-        refine_module.refine, refine_module._RoundProblem.mass_at = real_refine, real_mass
+        refine_module.refine, refine_module._RoundProblem.mass_exact = real_refine, real_mass
     return "\n".join(lines)
 
 

@@ -184,3 +184,24 @@ def test_a_back_length_shorter_than_the_drop_is_named_as_such():
     ]
     # a reachable back length missed is only named
     assert miss_warnings(body(430.0)) == ["waist_back_length missed by -20.0 mm (430 asked, 410.0 on the body)"]
+
+
+def test_refinement_weighs_the_body_exactly_with_few_exact_masses(template):
+    """Refinement's mass is a linear model re-made at its solution until the exact mass there agrees
+    within MASS_MODEL_TOL_KG.  One refine call, 8 kg onto the template while holding its stature,
+    chest and waist: the same body as with the exact mass at every evaluation (63.641 kg, 0.19 kg
+    short, the term's trade of 0.1 kg against 1 mm; generate's next pass closes it), and the exact
+    volume (every vertex moved) is computed a few times per round, not at each evaluation."""
+    from bodysize_addon.measure import measure
+    from bodysize_addon.refine import refine
+
+    x = template.vertices
+    rho = density("male")
+    start = rho * body_volume(x)
+    held = {k: v for k, v in measure(x).items() if k in ("stature", "chest_girth", "waist_girth")}
+    info = {}
+    out = refine(x, {**held, "weight": start + 8.0}, density=rho, info=info)
+    assert rho * body_volume(out) == pytest.approx(start + 8.0, abs=0.25)
+    after = measure(out)
+    assert max(abs(after[k] - v) for k, v in held.items()) < 1.5
+    assert info["mass_evals"] <= 3 * info["rounds"] + 1 and info["mass_evals"] < info["nfev"]
