@@ -69,6 +69,13 @@ PREDICTED_OVERSHOOT_KG = 0.5
 MISS_WARNING_WEIGHT = 0.01  # a given weight missed by more than this share of it is named in the warnings
 CALIBRATION_DECODES = 2  # measurement-feedback decodes after the first (one decode each, ~the cost of the first)
 CALIBRATION_DONE_MM = 0.5  # no further decode once every target is this close
+# Keys whose definition measures real people's bodies differently, so that no training body has
+# their values (docs/measurements.md, "Definitions against ANSUR II"): men's chest breadth is the
+# full width of the torso loop, ANSUR's caliper spans less, and fitted men are 26 mm wider on
+# average.  Feedback on such a key cannot close its miss and only pushes the shape model's input
+# further out, which bends the other keys (60 held-out men, all 26 given: the other 25 miss by
+# 3.2 mm on average with it, 1.0 mm without).  Refinement still pulls them.
+NO_FEEDBACK = {"female": (), "male": ("chest_breadth",)}
 
 
 @lru_cache(maxsize=1)
@@ -257,10 +264,11 @@ class Generator:
         again removes most of it (the map is the identity plus a smooth
         offset).  Every body is measured anew (tapes re-located); the one kept
         is the closest to the targets (weighted squares), never further than
-        the first.
+        the first.  Keys of ``NO_FEEDBACK`` for this sex are asked as given.
         """
         t = np.asarray(values, dtype=np.float64)
         w = np.ones(len(KEYS)) if weights is None else np.asarray(weights, dtype=np.float64)
+        feedback = np.array([k not in NO_FEEDBACK[self.sex] for k in KEYS], dtype=np.float64)
 
         def score(m):
             return float(np.sum(w * (np.array([m[k] for k in KEYS]) - t) ** 2))
@@ -268,10 +276,10 @@ class Generator:
         asked, got = t.copy(), measured
         best = (score(measured), vertices, measured)
         for _ in range(decodes):
-            miss = t - np.array([got[k] for k in KEYS])
-            if np.abs(miss).max() <= CALIBRATION_DONE_MM:
+            step = feedback * (t - np.array([got[k] for k in KEYS]))
+            if np.abs(step).max() <= CALIBRATION_DONE_MM:
                 break
-            asked = asked + miss
+            asked = asked + step
             body = self._usable_body(asked)
             if body is None or score(body[1]) >= best[0]:
                 break

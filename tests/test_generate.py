@@ -165,6 +165,27 @@ def test_without_refinement_feedback_decodes_bring_a_real_person_closer():
     assert np.mean(after) < 0.8 * np.mean(before), (after, before)
 
 
+def test_feedback_leaves_a_key_no_training_body_can_have_alone():
+    """Held-out ANSUR II men #31 and #39, all 26 given, no refinement.  ANSUR's chest breadth is
+    narrower than any training man's at their chest girth (docs/measurements.md), so feeding its miss
+    back only pushed the shape model's input further out and bent the other keys (1.38 and 1.56 mm
+    mean over the other 25).  Asked as given, the other 25 come within 0.5 mm and the chest breadth
+    misses by no more than before (12.9 / 13.9 mm then)."""
+    import numpy as np
+
+    from bodysize_addon.ansur import read_ansur_split
+    from bodysize_addon.generate import Generator
+
+    gen = Generator("male")
+    rows = read_ansur_split("male", "test")
+    for i in (31, 39):
+        given = dict(zip(KEYS, map(float, rows[i])))
+        body = gen.generate(given, refine=False)
+        others = [abs(body.measured[k] - given[k]) for k in KEYS if k != "chest_breadth"]
+        assert np.mean(others) < 0.5, (i, np.mean(others))
+        assert abs(body.measured["chest_breadth"] - given["chest_breadth"]) < 13.0
+
+
 def test_a_back_length_no_tape_can_be_is_missed_alone():
     """Held-out ANSUR II woman #14: back length 418 mm asked, 17 mm below her cervicale - waist height
     drop.  The body's tape stops at the drop, and the 25 values a body can have are still hit
