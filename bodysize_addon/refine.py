@@ -583,8 +583,9 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
             stats["locate_s"] += time.perf_counter() - t0
             vals = np.array([g.evaluate(x) for g in gauges])
             # a key needs new directions only where the re-located tape disagrees with the
-            # fixed one; a residual the fixed gauges agree on is the accepted trade-off
-            miss = np.abs(vals - predicted) > tol_mm
+            # fixed one about its residual; a residual the fixed gauges agree on is the accepted
+            # trade-off, and a predicted key inside its dead zone has none either way
+            miss = np.abs(_dead_zone(vals - t, band)[0] - _dead_zone(predicted - t, band)[0]) > tol_mm
             if not miss.any():
                 break
         else:
