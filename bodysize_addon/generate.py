@@ -13,7 +13,9 @@ model, the measurement model, the decoder's factorisations) so that each
    the shape model's input is corrected by what the decoded body misses and
    decoded again (``CALIBRATION_DECODES`` times at most; the regression is
    fitted in code space, so its body misses the values it was asked for by
-   ~5 mm on real people's sets, about half that after two corrections);
+   ~5 mm on real people's sets, about half that after two corrections; a key
+   no training body can have, men's chest breadth, is asked as given:
+   ``NO_FEEDBACK``);
 5. optional refinement (:mod:`.refine`) towards the targets: given values with
    weight 1.0, predicted ones with weight 0.5 and only when missed by > 15 mm;
    a given back length shorter than cervicale - waist height, which no tape
@@ -73,8 +75,8 @@ CALIBRATION_DONE_MM = 0.5  # no further decode once every target is this close
 # their values (docs/measurements.md, "Definitions against ANSUR II"): men's chest breadth is the
 # full width of the torso loop, ANSUR's caliper spans less, and fitted men are 26 mm wider on
 # average.  Feedback on such a key cannot close its miss and only pushes the shape model's input
-# further out, which bends the other keys (60 held-out men, all 26 given: the other 25 miss by
-# 3.2 mm on average with it, 1.0 mm without).  Refinement still pulls them.
+# further out, which bends the other keys (408 held-out men, all 26 given: the other 25 miss by
+# 2.7 mm on average with it, 1.05 mm without).  Refinement still pulls them.
 NO_FEEDBACK = {"female": (), "male": ("chest_breadth",)}
 
 

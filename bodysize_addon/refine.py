@@ -552,9 +552,10 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
     """Displacements (13380, 3) mm minimising the energy over a growing basis of smoothed gradients.
 
     Every round re-locates the gauges on the current body (a moved nipple moves
-    the chest tape) and stops once the re-located values agree with the fixed
-    gauges' within ``tol_mm``; otherwise it adds A^-1 J^T of the disagreeing
-    keys at the current body to the basis and re-solves from the initial body.
+    the chest tape) and stops once the re-located values' residuals (dead-zoned
+    by ``slack``) agree with the fixed gauges' within ``tol_mm``; otherwise it
+    adds A^-1 J^T of the disagreeing keys at the current body to the basis and
+    re-solves from the initial body.
     ``mass``: None or {"target" kg, "sw", "slack" kg, "density" kg/m^3}: one
     more residual (the body's mass) and its inflation direction in the basis.
     """

@@ -275,21 +275,23 @@ def hit_report(data_dir=None, n: int = 20, seed: int = 0) -> str:
         for name, given_keys in TABLE_CASES[1::2]:
             rel, gerr, oerr, gauss, t_with, t_without = [], [], [], [], [], []
             rel_without, oerr_without = [], []
-            for r in use:
+            for i, r in enumerate(use):
                 given = {k: float(rows[r, model.index[k]]) for k in given_keys}
-                c0 = time.process_time()
-                body = gen.generate(given)
-                t_with.append(time.process_time() - c0)
+                # with and without the term back to back, in alternating order: the machine's drift
+                # (tens of per cent within minutes) falls on both columns alike
+                bodies = {}
+                for with_term in (True, False) if i % 2 == 0 else (False, True):
+                    c0 = time.process_time()
+                    bodies[with_term] = gen.generate(given, refine_weight=with_term)
+                    (t_with if with_term else t_without).append(time.process_time() - c0)
+                body, b2 = bodies[True], bodies[False]
                 rel.append(abs(body.measured[WEIGHT] - given[WEIGHT]) / given[WEIGHT])
                 gerr.append(max(abs(body.measured[k] - given[k]) for k in given_keys if k != WEIGHT))
                 other = [k for k in KEYS if k not in given_keys]
                 oerr.append(np.mean([abs(body.measured[k] - rows[r, model.index[k]]) for k in other]))
                 pred = model.predict(given)
                 gauss.append(np.mean([abs(pred.values[k] - rows[r, model.index[k]]) for k in other]))
-                # the same inputs, weight used for prediction but not as a refinement target
-                c0 = time.process_time()
-                b2 = gen.generate(given, refine_weight=False)
-                t_without.append(time.process_time() - c0)
+                # b2: the same inputs, weight used for prediction but not as a refinement target
                 rel_without.append(abs(b2.measured[WEIGHT] - given[WEIGHT]) / given[WEIGHT])
                 oerr_without.append(np.mean([abs(b2.measured[k] - rows[r, model.index[k]]) for k in other]))
             lines.append(
@@ -303,32 +305,38 @@ def hit_report(data_dir=None, n: int = 20, seed: int = 0) -> str:
 
 # -------------------------------------------------------------------------------- cost
 def cost_report(data_dir=None, n: int = 5, seed: int = 0) -> str:
-    """Per body (process time, s): generate, refine, least squares, exact masses; refine calls, evaluations."""
+    """Per body (process time, s): generate, refine, least squares, exact masses; refine calls, evaluations.
+
+    Each person is generated with and without the term back to back, in alternating order, so
+    that the machine's drift (tens of per cent within minutes here) falls on both columns alike.
+    """
     import bodysize_addon.refine as refine_module
 
-    counts = dict(refine=0.0, calls=0, lsq=0.0, nfev=0, mass=0.0, mass_n=0)
+    fields = ("generate", "refine", "calls", "lsq", "nfev", "mass", "mass_n")
+    counts = {True: dict.fromkeys(fields, 0.0), False: dict.fromkeys(fields, 0.0)}
+    now = {"c": counts[True]}  # the column being timed
     real_refine, real_mass = refine_module.refine, refine_module._RoundProblem.mass_exact
 
     def refine(*args, **kwargs):
-        info = kwargs["info"]  # generate always asks for it
+        info, c = kwargs["info"], now["c"]  # generate always asks for info
         c0 = time.process_time()
         out = real_refine(*args, **kwargs)
-        counts["refine"] += time.process_time() - c0
-        counts["calls"] += 1
-        counts["lsq"] += info.get("lsq_s", 0.0)  # wall time inside refine: the process is single-threaded here
-        counts["nfev"] += info.get("nfev", 0)
+        c["refine"] += time.process_time() - c0
+        c["calls"] += 1
+        c["lsq"] += info.get("lsq_s", 0.0)  # wall time inside refine: the process is single-threaded here
+        c["nfev"] += info.get("nfev", 0)
         return out
 
     def mass_exact(problem, z):
         c0 = time.process_time()
         out = real_mass(problem, z)
-        counts["mass"] += time.process_time() - c0
-        counts["mass_n"] += 1
+        now["c"]["mass"] += time.process_time() - c0
+        now["c"]["mass_n"] += 1
         return out
 
-    refine_module.refine, refine_module._RoundProblem.mass_exact = refine, mass_exact
     lines = [
-        "| sex | weight term | n | generate s | refine s | refine calls | least squares s | evaluations | exact masses | exact mass s |",
+        "| sex | weight term | n | generate s | refine s | refine calls | least squares s | evaluations "
+        "| exact masses | exact mass s |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     try:
@@ -337,20 +345,26 @@ def cost_report(data_dir=None, n: int = 5, seed: int = 0) -> str:
             use = subsample(test, n, seed)
             model = MeasurementModel.fit(rows[train])
             gen = warmed_generator(sex, rows, train)
-            for with_term in (True, False):
-                counts.update(refine=0.0, calls=0, lsq=0.0, nfev=0, mass=0.0, mass_n=0)
-                total = 0.0
-                for r in use:
-                    given = {k: float(rows[r, model.index[k]]) for k in ("stature", WEIGHT)}
+            refine_module.refine, refine_module._RoundProblem.mass_exact = refine, mass_exact
+            for c in counts.values():
+                c.update(dict.fromkeys(fields, 0.0))
+            for i, r in enumerate(use):
+                given = {k: float(rows[r, model.index[k]]) for k in ("stature", WEIGHT)}
+                for with_term in (True, False) if i % 2 == 0 else (False, True):
+                    now["c"] = counts[with_term]
                     c0 = time.process_time()
                     gen.generate(given, refine_weight=with_term)
-                    total += time.process_time() - c0
-                m = len(use)
+                    counts[with_term]["generate"] += time.process_time() - c0
+            refine_module.refine, refine_module._RoundProblem.mass_exact = real_refine, real_mass
+            m = len(use)
+            for with_term in (True, False):
+                c = {k: v / m for k, v in counts[with_term].items()}
                 lines.append(
-                    f"| {sex} | {'yes' if with_term else 'no'} | {m} | {total / m:.2f} | {counts['refine'] / m:.2f} "
-                    f"| {counts['calls'] / m:.1f} | {counts['lsq'] / m:.2f} | {counts['nfev'] / m:.1f} "
-                    f"| {counts['mass_n'] / m:.1f} | {counts['mass'] / m:.2f} |"
+                    f"| {sex} | {'yes' if with_term else 'no'} | {m} | {c['generate']:.2f} | {c['refine']:.2f} "
+                    f"| {c['calls']:.1f} | {c['lsq']:.2f} | {c['nfev']:.1f} | {c['mass_n']:.1f} | {c['mass']:.2f} |"
                 )
+            ratio = counts[True]["generate"] / counts[False]["generate"]
+            lines.append(f"| {sex} | with / without | | {ratio:.2f} | | | | | | |")
     finally:
         refine_module.refine, refine_module._RoundProblem.mass_exact = real_refine, real_mass
     return "\n".join(lines)
