@@ -69,7 +69,7 @@ GAMMA_BILAPLACIAN = 0.05  # thin-plate weight of energy="smooth"
 EPS = 1e-6  # pins the free translation so the smoothness matrix is invertible
 ENERGIES = ("smooth", "paper")
 MAX_ROUNDS = 3
-TOL_MM = 0.5  # a round is enough once every re-located tape agrees with the fixed one this closely (mm)
+TOL_MM = 0.5  # a round is enough once every re-located tape agrees with the fixed one about its residual (mm)
 # least squares stops once a step takes less than this share off the cost (ftol; xtol and gtol
 # alike): gauges are piecewise smooth (hulls, dead zones), and below it the steps only zig-zag
 # along a kink, ~0.001 mm apiece
@@ -88,7 +88,7 @@ MASS_SCALE_KG = 0.1
 # there agrees with it this closely (kg): the exact mass moves every vertex (~10 ms), the model
 # costs nothing, and the volume's curvature over one round's step is a few tenths of a kg.
 MASS_MODEL_TOL_KG = 0.02
-MASS_MODEL_UPDATES = 4
+MASS_MODEL_UPDATES = 4  # re-makes of the model a round at most (2 exact masses a round are the rule)
 WEIGHT_KEY = "weight"
 
 
@@ -430,7 +430,7 @@ class _RoundProblem:
         self.terms, self.n_t, self.t, self.sw, self.band = terms, n_t, t, sw, band
         self.x0, self.mass = x0, mass
         # the mass moves every vertex: raw (3 * 13380, nb) mm per unit of c = T z, kept (not raw @ T,
-        # a 40,140 x nb x nz product per round) and applied as two matrix-vector products per evaluation
+        # a 40,140 x nb x nz product per round) and applied as two matrix-vector products per exact mass
         self.raw, self.T = raw, T
         self.mass_ref, self.n_mass_exact = None, 0
         P_all = sparse.vstack([tm.P for tm in terms]).tocsr() if terms else sparse.csr_matrix((0, N_VERTICES))
