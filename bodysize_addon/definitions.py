@@ -112,6 +112,13 @@ class Measurer:
         are barycentric points on template edges, so they apply to the body in
         any rigid frame.
         """
+        rows, ends, s = self.back_profile_parts(v, V)
+        return sparse.vstack([rows, (1 - s) * ends[0] + s * ends[1]]).tocsr()
+
+    def back_profile_parts(self, v, V) -> tuple[sparse.csr_matrix, sparse.csr_matrix, float]:
+        """(rows (m, 13380): cervicale and the profile above the waist level, rows (2, 13380): the
+        profile points just above and just below it, s): :meth:`back_profile` before its end point
+        (1 - s) * above + s * below is fixed, for a gauge whose end follows the waist level."""
         c7, om = v[V["cervicale"]], v[V["omphalion"]]
         sec = self.section(v, X_AXIS, np.zeros(3), self.parts["neck"])
         p = sec.points(v, slice(None))
@@ -124,8 +131,7 @@ class Measurer:
         i_in = np.flatnonzero(back)[np.argmin(p[back, 2])]
         i_out = np.flatnonzero(below)[np.argmax(p[below, 2])]
         s = (p[i_in, 2] - om[2]) / (p[i_in, 2] - p[i_out, 2])
-        end = (1 - s) * sec.rows([i_in]) + s * sec.rows([i_out])
-        return sparse.vstack([vertex_row(V["cervicale"]), sec.rows(back), end]).tocsr()
+        return sparse.vstack([vertex_row(V["cervicale"]), sec.rows(back)]).tocsr(), sec.rows([i_in, i_out]), float(s)
 
 
 @lru_cache(maxsize=1)

@@ -243,23 +243,54 @@ class _Term:
             self.hull = hull_order(q, self.hull)
             return hull_value_grad_2d(q, self.hull, self.basis)
         if self.kind == "backline":
-            # waist back length: the tape over the convex (back) side of the midline profile
-            keep = back_tape(p @ self.basis.T)  # (y posterior, z)
-            val, Gk = polyline_value_grad(p[keep])
-            G = np.zeros_like(p)
-            G[keep] = Gk
-            return val, G
+            return _backline_value_grad(p, self.basis)
         return leaf_value_grad(self, p)
 
 
+def _backline_value_grad(p: np.ndarray, basis: np.ndarray) -> tuple[float, np.ndarray]:
+    """Waist back length (mm) and its gradient (m, 3) on the points of :func:`_back_profile`'s rows.
+
+    p: (m, 3) metres: cervicale, the midline profile above the waist level, the
+    profile points just above and just below it, and omphalion; basis: (2, 3)
+    (posterior, up).  The tape runs over the convex (back) side of the profile
+    down to the point between the last two where the profile crosses the
+    omphalion's height, so its end follows the waist level as the body changes
+    (with the crossing frozen, the re-located tape disagreed by 1-3 mm a round
+    wherever refinement moved the waist height against the back).
+    """
+    above, below, om = p[-3], p[-2], p[-1]
+    a, b, c = above[2], below[2], om[2]
+    D = a - b if abs(a - b) > 1e-9 else 1e-9
+    s = (a - c) / D
+    pts = np.vstack([p[:-3], (1.0 - s) * above + s * below])
+    keep = back_tape(pts @ basis.T)  # (y posterior, z)
+    val, Gk = polyline_value_grad(pts[keep])
+    Gp = np.zeros_like(pts)
+    Gp[keep] = Gk
+    G = np.zeros_like(p)
+    G[:-3] = Gp[:-1]
+    g_end = Gp[-1]
+    G[-3] += (1.0 - s) * g_end
+    G[-2] += s * g_end
+    dval_ds = float(g_end @ (below - above))
+    G[-3, 2] += dval_ds * (c - b) / D**2
+    G[-2, 2] += dval_ds * (a - c) / D**2
+    G[-1, 2] -= dval_ds / D
+    return val, G
+
+
 def _back_profile(aligned: tuple[np.ndarray, np.ndarray]) -> tuple[sparse.csr_matrix, np.ndarray]:
-    """All back-midline profile points of measure's waist back length (not only the current tape's), and the (2, 3) (posterior, up) basis.
+    """Rows (m, 13380) of all back-midline profile points of measure's waist back length (not only
+    the current tape's), the two around the waist level and omphalion; and the (2, 3) (posterior,
+    up) basis.  See :func:`_backline_value_grad`.
 
     aligned: the body's (vertices, rot) from :meth:`.definitions.Measurer.align`.
     """
     ms = get_measurer()
     v, rot = aligned
-    return ms.back_profile(v, ms.lm.vertices), np.stack([rot[1], Z_UP])
+    rows, ends, _ = ms.back_profile_parts(v, ms.lm.vertices)
+    P = sparse.vstack([rows, ends, vertex_rows(np.array([ms.lm.vertices["omphalion"]]))]).tocsr()
+    return P, np.stack([rot[1], Z_UP])
 
 
 def _terms(keys, gauges, x):

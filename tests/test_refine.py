@@ -146,3 +146,33 @@ def test_a_hull_is_reused_only_while_it_still_is_the_hull():
     assert inner in h2
     closed = moved[np.r_[h2, h2[0]]]
     assert np.linalg.norm(np.diff(closed, axis=0), axis=1).sum() == pytest.approx(ConvexHull(moved).area, rel=1e-12)
+
+
+def test_the_fixed_back_tape_ends_where_the_profile_crosses_the_waist_level(template):
+    """Refinement's waist back length follows the omphalion's height: lift the front of the belly
+    (omphalion +10 mm, the back unmoved) and the fixed gauge agrees with re-measuring the body, as
+    its gradient agrees with finite differences.  With the end frozen where the profile crossed
+    the waist level at the start, it kept the start's length (the re-located tape disagreed by
+    1-3 mm a round on held-out people)."""
+    from bodysize_addon.definitions import get_measurer
+    from bodysize_addon.landmarks import load_landmarks
+    from bodysize_addon.refine import _back_profile, _backline_value_grad
+
+    x = template.vertices
+    P, basis = _back_profile(get_measurer().align(x))
+    val, G = _backline_value_grad(P @ x, basis)
+    assert val == pytest.approx(measure(x)["waist_back_length"], abs=1e-9)
+    rng = np.random.default_rng(1)
+    d = rng.normal(size=G.shape) * 1e-3
+    h = 1e-4
+    fd = (_backline_value_grad(P @ x + h * d, basis)[0] - _backline_value_grad(P @ x - h * d, basis)[0]) / (2 * h)
+    assert fd == pytest.approx(1000.0 * np.sum(G * d), rel=1e-6)
+
+    om = x[load_landmarks().vertices["omphalion"]]
+    lifted = x.copy()
+    front = np.clip((om[1] + 0.08 - x[:, 1]) / 0.05, 0.0, 1.0)  # 1 up to 3 cm behind the navel, 0 at the back
+    near = np.exp(-(((x[:, 2] - om[2]) / 0.08) ** 2))  # the belly around the waist level
+    lifted[:, 2] += 0.010 * front * near
+    after = measure(lifted)["waist_back_length"]
+    assert after < measure(x)["waist_back_length"] - 5.0  # the waist level rose against the back
+    assert _backline_value_grad(P @ lifted, basis)[0] == pytest.approx(after, abs=0.5)
