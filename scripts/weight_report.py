@@ -259,6 +259,21 @@ def warmed_generator(sex: str, rows: np.ndarray, train: np.ndarray):
     return gen
 
 
+def with_and_without(gen, given: dict, i: int, before=None) -> tuple[dict, dict]:
+    """({True: body, False: body}, {True: s, False: s}): ``given`` generated with and without the
+    weight term back to back, in alternating order by ``i``, process time each, so that the
+    machine's drift (tens of per cent within minutes) falls on both columns alike.
+    before(with_term) runs before each generate (cost_report's counters)."""
+    bodies, seconds = {}, {}
+    for with_term in (True, False) if i % 2 == 0 else (False, True):
+        if before is not None:
+            before(with_term)
+        c0 = time.process_time()
+        bodies[with_term] = gen.generate(given, refine_weight=with_term)
+        seconds[with_term] = time.process_time() - c0
+    return bodies, seconds
+
+
 def hit_report(data_dir=None, n: int = 20, seed: int = 0) -> str:
     """Held-out people given stature + weight (and + 4 torso keys): is the weight hit, how good are the others."""
     lines = [
@@ -277,14 +292,10 @@ def hit_report(data_dir=None, n: int = 20, seed: int = 0) -> str:
             rel_without, oerr_without = [], []
             for i, r in enumerate(use):
                 given = {k: float(rows[r, model.index[k]]) for k in given_keys}
-                # with and without the term back to back, in alternating order: the machine's drift
-                # (tens of per cent within minutes) falls on both columns alike
-                bodies = {}
-                for with_term in (True, False) if i % 2 == 0 else (False, True):
-                    c0 = time.process_time()
-                    bodies[with_term] = gen.generate(given, refine_weight=with_term)
-                    (t_with if with_term else t_without).append(time.process_time() - c0)
+                bodies, seconds = with_and_without(gen, given, i)
                 body, b2 = bodies[True], bodies[False]
+                t_with.append(seconds[True])
+                t_without.append(seconds[False])
                 rel.append(abs(body.measured[WEIGHT] - given[WEIGHT]) / given[WEIGHT])
                 gerr.append(max(abs(body.measured[k] - given[k]) for k in given_keys if k != WEIGHT))
                 other = [k for k in KEYS if k not in given_keys]
@@ -307,8 +318,7 @@ def hit_report(data_dir=None, n: int = 20, seed: int = 0) -> str:
 def cost_report(data_dir=None, n: int = 5, seed: int = 0) -> str:
     """Per body (process time, s): generate, refine, least squares, exact masses; refine calls, evaluations.
 
-    Each person is generated with and without the term back to back, in alternating order, so
-    that the machine's drift (tens of per cent within minutes here) falls on both columns alike.
+    Each person is generated with and without the term back to back (:func:`with_and_without`).
     """
     import bodysize_addon.refine as refine_module
 
@@ -350,11 +360,9 @@ def cost_report(data_dir=None, n: int = 5, seed: int = 0) -> str:
                 c.update(dict.fromkeys(fields, 0.0))
             for i, r in enumerate(use):
                 given = {k: float(rows[r, model.index[k]]) for k in ("stature", WEIGHT)}
-                for with_term in (True, False) if i % 2 == 0 else (False, True):
-                    now["c"] = counts[with_term]
-                    c0 = time.process_time()
-                    gen.generate(given, refine_weight=with_term)
-                    counts[with_term]["generate"] += time.process_time() - c0
+                _, seconds = with_and_without(gen, given, i, before=lambda w: now.update(c=counts[w]))
+                for with_term, sec in seconds.items():
+                    counts[with_term]["generate"] += sec
             refine_module.refine, refine_module._RoundProblem.mass_exact = real_refine, real_mass
             m = len(use)
             for with_term in (True, False):
