@@ -275,13 +275,18 @@ class Generator:
         again removes most of it (the map is the identity plus a smooth
         offset).  Every body is measured anew (tapes re-located); the one kept
         is the closest to the targets (weighted squares), never further than
-        the first.  Keys of ``NO_FEEDBACK`` for this sex are asked as given.
+        the first.  Keys of ``NO_FEEDBACK`` for this sex are asked as given and
+        do not count in that choice.
         start: the decoder's ``last_rotations`` of the decode of ``vertices`` (None: each
         decode starts from scratch); every further decode starts from the one before it.
         """
         t = np.asarray(values, dtype=np.float64)
         w = np.ones(len(KEYS)) if weights is None else np.asarray(weights, dtype=np.float64)
         feedback = np.array([k not in NO_FEEDBACK[self.sex] for k in KEYS], dtype=np.float64)
+        # A key no body can match (men's chest breadth: ~20-80 mm off on every body) would dominate
+        # the squares: held-out man #231's second feedback body, its chest breadth 47 mm nearer than
+        # the first's, was kept although its chest girth was 57.5 mm off (the first's: 17.4 mm)
+        w = w * feedback
 
         def score(m):
             return float(np.sum(w * (np.array([m[k] for k in KEYS]) - t) ** 2))

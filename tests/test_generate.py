@@ -217,6 +217,20 @@ def test_feedback_leaves_a_key_no_training_body_can_have_alone():
         assert abs(body.measured["chest_breadth"] - given["chest_breadth"]) < 13.0
 
 
+def test_a_key_no_training_body_can_have_does_not_choose_the_feedback_body():
+    """Held-out ANSUR II man #231, all 26 given, no refinement.  From his first feedback body to the
+    second, the chest breadth (a key no training man can have) went from 69 to 22 mm off and the
+    chest girth from +17.4 to -57.5 mm; with the chest breadth in the sum of squares the second won.
+    Without it the first feedback body is kept: every other key within 20 mm."""
+    from bodysize_addon.ansur import read_ansur_split
+    from bodysize_addon.generate import Generator
+
+    given = dict(zip(KEYS, map(float, read_ansur_split("male", "test")[231])))
+    body = Generator("male").generate(given, refine=False)
+    misses = {k: round(body.measured[k] - given[k], 1) for k in KEYS if k != "chest_breadth"}
+    assert max(map(abs, misses.values())) < 20.0, misses
+
+
 def test_a_back_length_no_tape_can_be_is_missed_alone():
     """Held-out ANSUR II woman #14: back length 418 mm asked, 17 mm below her cervicale - waist height
     drop.  The body's tape stops at the drop, and the 25 values a body can have are still hit
