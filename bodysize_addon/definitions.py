@@ -305,7 +305,12 @@ class Body:
 
     @cached_property
     def hip(self) -> tuple[Section, np.ndarray]:
-        return self.level(self.z[self.buttock], self.ms.mask["torso"])
+        # Every loop of the torso part at that level, not the one most on the torso: at or below
+        # the crotch (1.9 % of ANSUR II men have their buttock height below their crotch height) the
+        # level cuts the thighs apart, and a tape there goes round both (one thigh alone read a
+        # feedback body of a held-out man 348 mm short).  Above the crotch it is one loop anyway.
+        sec, _ = self.level(self.z[self.buttock], self.ms.mask["torso"])
+        return sec, np.ones(len(sec.t), dtype=bool)
 
 
 # -- heights -----------------------------------------------------------------------------

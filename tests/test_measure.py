@@ -279,3 +279,21 @@ def test_parallel_planes_cut_together_are_the_planes_cut_one_by_one(bodies):
             assert s.n_comp == alone.n_comp
     many = sections(v, normal, offsets, ms.full)
     assert [s.n_comp for s in many][0] >= 2 and many[-1].n_comp == 0 and many[2].n_comp >= 3
+
+
+def test_a_hip_level_below_the_crotch_goes_round_both_thighs(template):
+    """1.9 % of ANSUR II men have their buttock height below their crotch height.  The hip girth's
+    level then cuts the thighs apart; the tape goes round both, so the girth moves on smoothly as
+    the level passes the crotch (one thigh's loop alone read the template 979 -> 576 mm)."""
+    from bodysize_addon.definitions import Body, get_measurer, hip_girth
+
+    v = template.vertices
+    first = Body(get_measurer(), v)
+    crotch_z = first.z[first.crotch]
+    girths = []
+    for dz in (0.005, 0.0, -0.005, -0.01, -0.02):
+        b = Body(get_measurer(), v)
+        b.buttock = int(np.argmin(np.abs(b.z - (crotch_z + dz))))  # the level is the buttock's height
+        girths.append(hip_girth(b).evaluate(v))
+    assert girths[0] == pytest.approx(977.1, abs=1.0)
+    assert np.abs(np.diff(girths)).max() < 8.0, girths
