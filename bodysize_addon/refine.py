@@ -77,7 +77,7 @@ FTOL = 1e-4
 TR_SOLVER = "exact"
 KNOT_GAP_MM = 20.0  # height landmarks closer than this share one stretch knot
 FLOOR_BAND_MM = 15.0  # vertices this close to the floor (crown) may become the lowest (highest) one
-HINGE_MARGIN_MM = 0.5  # the located buttock stays this much more posterior than the other candidates
+HINGE_MARGIN_MM = 0.5  # the located buttock (occiput) stays this much more posterior than the other candidates
 HINGE_WEIGHT = 10.0
 Z_UP = np.array([0.0, 0.0, 1.0])
 GREEN_CACHE = 256  # scalar Green's functions of landmark vertices kept per template (~107 kB each)
@@ -305,7 +305,9 @@ def _terms(keys, gauges, x):
     crown = highest, crotch = lowest candidate) become min/max over every
     vertex that could take over, so a fixed gauge keeps agreeing with a
     re-located one; the buttock (most posterior candidate, which also sets the
-    hip tape level) gets hinge residuals that keep it the most posterior one.
+    hip tape level) and the occiput (most posterior head candidate, which tilts
+    the head tape's plane) get hinge residuals that keep each the most
+    posterior one.
     """
     from .landmarks import load_landmarks
 
@@ -320,8 +322,24 @@ def _terms(keys, gauges, x):
 
     terms, hinges = [], []
     n_t = len(keys)
-    hinge_rows = 0
+    hinge_rows, buttock_hinged = 0, False
+
+    def hinge(name, located):
+        # one residual per other candidate of ``name``: it stays HINGE_MARGIN_MM less posterior
+        nonlocal hinge_rows
+        c = lm.candidates[name]
+        c = c[c != located]
+        axis = frame()[1][1]  # the aligned frame's y (posterior) in the body's frame
+        P = vertex_rows(np.r_[located, c])
+        hinges.append(_Term(n_t + hinge_rows, 1.0, "hinge", P, axis=axis, margin=HINGE_MARGIN_MM))
+        hinge_rows += len(c)
+
     for i, (k, g) in enumerate(zip(keys, gauges)):
+        if k == "head_girth":
+            # a plane through another occiput candidate is another tape: a synthetic test man's
+            # rounds flipped it, each ending further from his targets than his start
+            c = lm.candidates["head_back"]
+            hinge("head_back", int(c[np.argmax(frame()[0][c, 1])]))
         for leaf, f in leaves(g):
             if k == "waist_back_length" and leaf.kind == "polyline":
                 try:
@@ -351,14 +369,9 @@ def _terms(keys, gauges, x):
                 tops, mode = np.r_[top, c[c != top]], "min"
             P = vertex_rows(np.r_[tops, floors])
             terms.append(_Term(i, f, "height", P, n_top=len(tops), top=mode))
-            if k == "buttock_height" and not hinges:
-                c = lm.candidates["buttock"]
-                c = c[c != top]
-                axis = frame()[1][1]  # the aligned frame's y (posterior) in the body's frame
-                hinges.append(
-                    _Term(n_t + hinge_rows, 1.0, "hinge", vertex_rows(np.r_[top, c]), axis=axis, margin=HINGE_MARGIN_MM)
-                )
-                hinge_rows += len(c)
+            if k == "buttock_height" and not buttock_hinged:
+                hinge("buttock", top)
+                buttock_hinged = True
     terms += hinges
     start = 0
     for tm in terms:

@@ -231,6 +231,21 @@ def test_a_key_no_training_body_can_have_does_not_choose_the_feedback_body():
     assert max(map(abs, misses.values())) < 20.0, misses
 
 
+def test_refinement_keeps_the_head_tape_on_one_occiput():
+    """Synthetic test man 1000 of docs/method.md, all 26 given.  His head tape's plane goes through
+    the most posterior of seven occiput candidates; refinement rounds flipped it, each ending further
+    from his targets than his start, so he kept his start (head girth 6.4 mm off, nine more values
+    2.3-3.9 mm).  A hinge now keeps the located occiput the most posterior (as for the buttock)."""
+    from bodysize_addon.generate import Generator
+
+    values = (1722.8, 1493.2, 1441.8, 1246.0, 1017.9, 876.5, 807.2, 479.5, 326.7, 229.1, 491.8, 556.7, 454.2,
+              1055.2, 1009.6, 1024.1, 634.8, 401.6, 235.2, 354.3, 272.0, 170.0, 371.7, 362.9, 312.8, 359.0)  # fmt: skip
+    given = dict(zip(KEYS, values))
+    body = Generator("male", measurement_model="population").generate(given)
+    misses = {k: round(body.measured[k] - given[k], 2) for k in KEYS}
+    assert max(map(abs, misses.values())) < 1.0, misses
+
+
 def test_a_back_length_no_tape_can_be_is_missed_alone():
     """Held-out ANSUR II woman #14: back length 418 mm asked, 17 mm below her cervicale - waist height
     drop.  The body's tape stops at the drop, and the 25 values a body can have are still hit
