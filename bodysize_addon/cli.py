@@ -59,9 +59,10 @@ def _cmd_measure(args) -> int:
 
     vertices = read_mesh(args.body)
     values = check_measured(measure(vertices), args.body)
-    volume = body_volume(vertices)  # m^3; the mass is volume x the fitted density of a sex
+    volume = body_volume(vertices)  # m^3; the mass is volume x a sex's density for the body's waist/hip
     sexes = [args.sex] if args.sex else ["female", "male"]
-    masses = {s: density(s) * volume for s in sexes}
+    rho = {s: density(s, values) for s in sexes}
+    masses = {s: rho[s] * volume for s in sexes}
     if args.json:
         out = {k: round(val, 1) for k, val in values.items()}
         out["volume_l"] = round(volume * 1000.0, 2)
@@ -73,7 +74,7 @@ def _cmd_measure(args) -> int:
             print(f"{k:18s} {KIND[k]:8s} {val:8.1f} mm")
         print(f"{'volume':18s} {'volume':8s} {volume * 1000.0:8.2f} L")
         for s, m in masses.items():
-            print(f"{'weight':18s} {'mass':8s} {m:8.2f} kg ({s} density {density(s):.0f} kg/m^3)")
+            print(f"{'weight':18s} {'mass':8s} {m:8.2f} kg ({s} density {rho[s]:.0f} kg/m^3)")
     sys.stdout.flush()
     return 0
 

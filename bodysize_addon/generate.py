@@ -35,9 +35,9 @@ refinement keeps the best iterate.  A given value missed by more than
 is named in ``GeneratedBody.warnings``.
 
 Body weight (kg): given or predicted by the ANSUR II model like the 26, the
-body's mass is density(sex) * enclosed volume (:mod:`.volume`); refinement
-pulls it onto a given weight (weight 1.0) or back within 2 kg of a predicted
-one (weight 0.5), as for a measurement.
+body's mass is its density (per sex, by its waist/hip ratio) * enclosed volume
+(:mod:`.volume`); refinement pulls it onto a given weight (weight 1.0) or back
+within 2 kg of a predicted one (weight 0.5), as for a measurement.
 """
 
 from __future__ import annotations
@@ -163,9 +163,10 @@ class Generator:
     shape_model: path or ShapeModel (default ``assets/models/{sex}.npz``);
     measurement_model: "ansur" (default), "population" or a path (see
     :func:`.recovery.load_measurement_model`); method: recovery method;
-    density: body density kg/m^3 for the mass, "default" (``assets/density.json``,
-    None when that file is missing) or None (no mass: weight is neither measured
-    nor refined, e.g. when fitting the density itself).
+    density: body density for the mass: "default" (``assets/density.json``, None
+    when that file is missing), a :class:`.volume.Density`, a number (kg/m^3, the
+    same for every body) or None (no mass: weight is neither measured nor
+    refined, e.g. when fitting the density itself).
     """
 
     def __init__(
@@ -188,12 +189,15 @@ class Generator:
         else:
             self.measurements = load_measurement_model(sex, measurement_model)
         self.method = method
+        from .volume import Density, density_model
+
         if isinstance(density, str) and density == "default":
             from .assets import DENSITY_FILE
-            from .volume import density as fitted_density
 
-            density = fitted_density(sex) if DENSITY_FILE.is_file() else None
-        self.density = None if density is None else float(density)
+            density = density_model(sex) if DENSITY_FILE.is_file() else None
+        elif density is not None and not isinstance(density, Density):
+            density = Density(float(density))
+        self.density = density  # Density or None
         self.decoder = shared_decoder()
 
     def predict(self, given: dict):
@@ -310,15 +314,16 @@ class Generator:
         """(26,) mm in KEYS order -> (13380, 3) vertices on the floor, unrefined."""
         return place_on_floor(self.decoder.decode(self.shape.code(values)))
 
-    def mass(self, vertices: np.ndarray) -> float:
-        """Mass (kg) of a body (13380, 3) metres: this generator's density * enclosed volume."""
+    def mass(self, vertices: np.ndarray, measured: dict) -> float:
+        """Mass (kg) of a body (13380, 3) metres whose values are ``measured`` {key: mm}: this
+        generator's density for its waist/hip ratio * its enclosed volume."""
         from .volume import body_volume
 
         if self.density is None:
             raise BodysizeError(
                 "no body density for the mass: fit assets/density.json (`scripts/weight_report.py fit-density`)"
             )
-        return self.density * body_volume(vertices)
+        return self.density.at(measured) * body_volume(vertices)
 
     def generate(
         self, given: dict, refine: bool = True, refine_weight: bool = True, calibrate: bool | None = None
@@ -361,7 +366,7 @@ class Generator:
         timings["decode"] = t_cal - t2
         timings["calibrate"] = time.perf_counter() - t_cal
         if with_mass:
-            measured[WEIGHT] = self.mass(vertices)
+            measured[WEIGHT] = self.mass(vertices, measured)
         t3 = time.perf_counter()
         refined = {k: False for k in keys}
         if refine:
@@ -383,6 +388,9 @@ class Generator:
             targets.update(_tapeable_back(targets, source))
             weights = {k: weights[k] for k in rkeys}
             rslack = {k: slack[k] for k in rkeys}
+            # one density through the refinement: the one of the body it aims at (the targets'
+            # waist/hip ratio); the refined body's mass is then weighed with its own ratio
+            rho = self.density.at(pred.values) if with_mass else None
 
             def refined_body(start, key_weights):
                 # (refined vertices, their measured values incl. the mass, info) of one refine() call
@@ -390,12 +398,10 @@ class Generator:
                 sub_t = {k: targets[k] for k in key_weights}
                 sub_s = {k: rslack[k] for k in key_weights}
                 # gauges: the tapes on the current best body, the start (refine() hands them on)
-                new = refine_body(
-                    start, sub_t, key_weights, slack=sub_s, info=info, density=self.density, gauges=gauges
-                )
+                new = refine_body(start, sub_t, key_weights, slack=sub_s, info=info, density=rho, gauges=gauges)
                 new_measured = info.get("measured")
                 if new_measured is not None and with_mass:
-                    new_measured = {**new_measured, WEIGHT: self.mass(new)}  # also when not a target
+                    new_measured = {**new_measured, WEIGHT: self.mass(new, new_measured)}  # also when not a target
                 return new, new_measured, info
 
             def passes(pass_keys, vertices, measured, keep=None):

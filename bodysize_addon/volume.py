@@ -20,15 +20,17 @@ being the mean of the loop's vertices, so the gradient flows to them too.
 The winding is made irrelevant by taking ``|V|`` (and flipping the gradient's
 sign with it): MakeHuman winds the body outwards, so ``V > 0`` for it.
 
-Mass of a body: ``mass = density * V`` with the per-sex density of
-``assets/density.json`` (kg/m^3), fitted by ``scripts/weight_report.py fit-density`` on bodies
-generated from ANSUR II training people (see ``docs/measurements.md``).
+Mass of a body: ``mass = density * V`` with the density of ``assets/density.json``
+(:class:`Density`: per sex, a base value in kg/m^3 and a slope in the body's waist/hip girth
+ratio), fitted by ``scripts/weight_report.py fit-density`` on bodies generated from ANSUR II
+training people (see ``docs/measurements.md``).
 """
 
 from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -40,6 +42,11 @@ from .errors import BodysizeError
 from .keys import check_sex
 
 DENSITY_RANGE = (500.0, 2000.0)  # kg/m^3: anything outside is not a body's (water is 1000)
+WAIST_HIP_REF = 0.9  # the waist/hip girth ratio at which a density is its base value
+# ratios are clamped to this range: it holds ANSUR II's 0.1 %-99.9 % of either sex, and the
+# slope is not extrapolated beyond the people it was fitted on
+WAIST_HIP_RANGE = (0.65, 1.15)
+SLOPE_RANGE = (-1000.0, 1000.0)  # kg/m^3 per unit of waist/hip: larger is no body's
 
 
 def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
@@ -186,8 +193,32 @@ def body_volume_gradient(vertices: np.ndarray) -> tuple[float, np.ndarray]:
 
 
 # ------------------------------------------------------------------ density and mass
-def load_densities(path: str | Path | None = None) -> dict[str, float]:
-    """{sex: density kg/m^3} from ``assets/density.json`` (written by ``scripts/weight_report.py fit-density``)."""
+@dataclass(frozen=True)
+class Density:
+    """Body density of one sex, kg/m^3: ``base + slope * (waist/hip girth ratio - WAIST_HIP_REF)``.
+
+    Fat is lighter than the rest of the body and sits at the waist, so a body with a larger
+    waist for its hips is less dense (the fitted slope is negative, docs/measurements.md).
+    ``slope`` 0: one density for every body of the sex.
+    """
+
+    base: float
+    slope: float = 0.0
+
+    def at(self, values: dict | None = None) -> float:
+        """kg/m^3 of a body with ``values`` {key: mm} (its waist_girth and hip_girth); None: ``base``."""
+        if values is None or not self.slope:
+            return self.base
+        lo, hi = WAIST_HIP_RANGE
+        ratio = min(max(float(values["waist_girth"]) / float(values["hip_girth"]), lo), hi)
+        return self.base + self.slope * (ratio - WAIST_HIP_REF)
+
+
+def load_densities(path: str | Path | None = None) -> dict[str, Density]:
+    """{sex: :class:`Density`} from ``assets/density.json`` (written by ``scripts/weight_report.py fit-density``).
+
+    Per sex ``density_kg_m3`` (the base) and, optionally, ``waist_hip_slope_kg_m3``.
+    """
     path = Path(path) if path is not None else DENSITY_FILE
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
@@ -201,25 +232,34 @@ def load_densities(path: str | Path | None = None) -> dict[str, float]:
     for sex in ("female", "male"):
         try:
             rho = float(data[sex]["density_kg_m3"])
-        except (KeyError, TypeError, ValueError):
+            slope = float(data[sex].get("waist_hip_slope_kg_m3", 0.0))
+        except (KeyError, TypeError, ValueError, AttributeError):
             raise BodysizeError(f"{path}: no density_kg_m3 for {sex}") from None
         lo, hi = DENSITY_RANGE
         if not (math.isfinite(rho) and lo <= rho <= hi):
             raise BodysizeError(f"{path}: {sex} density {rho!r} kg/m^3 is outside {lo:g}-{hi:g}")
-        out[sex] = rho
+        lo, hi = SLOPE_RANGE
+        if not (math.isfinite(slope) and lo <= slope <= hi):
+            raise BodysizeError(f"{path}: {sex} waist/hip slope {slope!r} kg/m^3 is outside {lo:g}-{hi:g}")
+        out[sex] = Density(rho, slope)
     return out
 
 
 @lru_cache(maxsize=4)
-def _cached_densities(path: str) -> dict[str, float]:
+def _cached_densities(path: str) -> dict[str, Density]:
     return load_densities(path)
 
 
-def density(sex: str, path: str | Path | None = None) -> float:
-    """Fitted body density (kg/m^3) of ``sex`` (read once per process)."""
+def density_model(sex: str, path: str | Path | None = None) -> Density:
+    """The fitted :class:`Density` of ``sex`` (read once per process)."""
     return _cached_densities(str(path or DENSITY_FILE))[check_sex(sex)]
 
 
-def body_mass(vertices: np.ndarray, sex: str) -> float:
-    """Mass (kg) of a body in the template topology: density(sex) * enclosed volume."""
-    return density(sex) * body_volume(vertices)
+def density(sex: str, values: dict | None = None, path: str | Path | None = None) -> float:
+    """Fitted body density (kg/m^3) of ``sex`` for a body with ``values`` {key: mm} (None: the base)."""
+    return density_model(sex, path).at(values)
+
+
+def body_mass(vertices: np.ndarray, sex: str, values: dict | None = None) -> float:
+    """Mass (kg) of a body in the template topology: density(sex, values) * enclosed volume."""
+    return density(sex, values) * body_volume(vertices)

@@ -100,8 +100,9 @@ def bodies_path(sex: str, split: str) -> Path:
 def generate_bodies(sex: str, split: str, n: int | None, seed: int, data_dir=None, log=print) -> Path:
     """Bodies from all 26 measurements of ANSUR people (no weight term); their volumes saved.
 
-    Saves rows (subject row indices), ids, weight_kg, volume_m3, max_given_err_mm,
-    seconds; resumes from a partial file of the same (sex, split, n, seed).
+    Saves rows (subject row indices), ids, weight_kg, volume_m3, waist_hip (the body's
+    measured waist / hip girth), max_given_err_mm, seconds; resumes from a partial file
+    of the same (sex, split, n, seed).
     """
     from bodysize_addon.generate import Generator
     from bodysize_addon.volume import body_volume
@@ -113,10 +114,12 @@ def generate_bodies(sex: str, split: str, n: int | None, seed: int, data_dir=Non
     done = {}
     if out.is_file():
         with np.load(out, allow_pickle=False) as f:
-            if set(f["rows"].tolist()) <= set(idx.tolist()):
+            if set(f["rows"].tolist()) <= set(idx.tolist()) and "waist_hip" in f.files:
                 done = {
-                    int(r): (float(v), float(e), float(t))
-                    for r, v, e, t in zip(f["rows"], f["volume_m3"], f["max_given_err_mm"], f["seconds"])
+                    int(r): (float(v), float(wh), float(e), float(t))
+                    for r, v, wh, e, t in zip(
+                        f["rows"], f["volume_m3"], f["waist_hip"], f["max_given_err_mm"], f["seconds"]
+                    )
                 }
     gen = Generator(sex, density=None)
     t_all = time.perf_counter()
@@ -126,7 +129,8 @@ def generate_bodies(sex: str, split: str, n: int | None, seed: int, data_dir=Non
         t0 = time.perf_counter()
         body = gen.generate({k: float(rows[r, j]) for j, k in enumerate(KEYS)})
         err = max(abs(body.measured[k] - body.targets[k]) for k in KEYS)
-        done[int(r)] = (body_volume(body.vertices), err, time.perf_counter() - t0)
+        wh = body.measured["waist_girth"] / body.measured["hip_girth"]
+        done[int(r)] = (body_volume(body.vertices), wh, err, time.perf_counter() - t0)
         if (i + 1) % 5 == 0 or i + 1 == len(idx):
             _save_bodies(out, done, rows, ids)
             log(f"{sex} {split}: {i + 1}/{len(idx)} bodies, {time.perf_counter() - t_all:.0f} s")
@@ -136,7 +140,7 @@ def generate_bodies(sex: str, split: str, n: int | None, seed: int, data_dir=Non
 
 def _save_bodies(out: Path, done: dict, rows, ids) -> None:
     r = np.array(sorted(done), dtype=np.int64)
-    vals = np.array([done[i] for i in r]).reshape(-1, 3)
+    vals = np.array([done[i] for i in r]).reshape(-1, 4)
     tmp = out.with_name(out.name + ".tmp.npz")
     np.savez(
         tmp,
@@ -144,8 +148,9 @@ def _save_bodies(out: Path, done: dict, rows, ids) -> None:
         ids=ids[r],
         weight_kg=rows[r, -1],
         volume_m3=vals[:, 0],
-        max_given_err_mm=vals[:, 1],
-        seconds=vals[:, 2],
+        waist_hip=vals[:, 1],
+        max_given_err_mm=vals[:, 2],
+        seconds=vals[:, 3],
     )
     tmp.replace(out)
 
@@ -159,36 +164,62 @@ def load_bodies(sex: str, split: str) -> dict:
 
 
 # ---------------------------------------------------------------------------- density
-def fit_density(weight_kg: np.ndarray, volume_m3: np.ndarray) -> float:
-    """kg/m^3 minimising sum |w - rho V|: the V-weighted median of the ratios w / V."""
-    ratio = weight_kg / volume_m3
-    order = np.argsort(ratio)
-    cum = np.cumsum(volume_m3[order])
-    return float(ratio[order][np.searchsorted(cum, 0.5 * cum[-1])])
+def masses(dens, b: dict) -> np.ndarray:
+    """(n,) kg: density (a :class:`bodysize_addon.volume.Density`) x volume of the bodies ``b``."""
+    rho = [dens.at({"waist_girth": wh, "hip_girth": 1.0}) for wh in b["waist_hip"]]
+    return np.asarray(rho) * b["volume_m3"]
+
+
+def fit_density(weight_kg: np.ndarray, volume_m3: np.ndarray, waist_hip: np.ndarray):
+    """The :class:`bodysize_addon.volume.Density` (base, slope) minimising sum |w - rho(waist/hip) V|.
+
+    A linear program (least absolute deviations): rho = base + slope * (clamped ratio - ref).
+    """
+    from scipy.optimize import linprog
+
+    from bodysize_addon.volume import WAIST_HIP_RANGE, WAIST_HIP_REF, Density
+
+    x = np.clip(waist_hip, *WAIST_HIP_RANGE) - WAIST_HIP_REF
+    n = len(weight_kg)
+    A = np.column_stack([volume_m3, x * volume_m3])  # (n, 2): mass = A @ (base, slope)
+    # variables (base, slope, u_1..u_n): minimise sum u subject to |A p - w| <= u
+    eye = np.eye(n)
+    A_ub = np.block([[A, -eye], [-A, -eye]])
+    b_ub = np.r_[weight_kg, -weight_kg]
+    cost = np.r_[0.0, 0.0, np.ones(n)]
+    bounds = [(None, None), (None, None)] + [(0, None)] * n
+    res = linprog(cost, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")
+    if not res.success:
+        raise SystemExit(f"density fit failed: {res.message}")
+    return Density(float(res.x[0]), float(res.x[1]))
 
 
 def write_densities(log=print) -> dict:
     from bodysize_addon.assets import default_model_path
+    from bodysize_addon.volume import WAIST_HIP_REF
 
     out = {
-        "about": "body density per sex (kg/m^3): mass = density * enclosed volume of the mesh; "
-        "fitted by `scripts/weight_report.py fit-density` on bodies generated from ANSUR II "
-        "training people's 26 measurements (refined), minimising the mean abs weight error"
+        "about": "body density per sex (kg/m^3): mass = density * enclosed volume of the mesh, density = "
+        f"density_kg_m3 + waist_hip_slope_kg_m3 * (waist/hip girth ratio - {WAIST_HIP_REF}); fitted by "
+        "`scripts/weight_report.py fit-density` on bodies generated from ANSUR II training people's 26 "
+        "measurements (refined), minimising the mean abs weight error"
     }
     for sex in SEXES:
         b = load_bodies(sex, "train")
-        rho = fit_density(b["weight_kg"], b["volume_m3"])
-        err = rho * b["volume_m3"] - b["weight_kg"]
+        dens = fit_density(b["weight_kg"], b["volume_m3"], b["waist_hip"])
+        err = masses(dens, b) - b["weight_kg"]
         model = default_model_path(sex)
         out[sex] = {
-            "density_kg_m3": round(rho, 2),
+            "density_kg_m3": round(dens.base, 2),
+            "waist_hip_slope_kg_m3": round(dens.slope, 2),
             "n_bodies": int(len(err)),
             "train_mean_abs_error_kg": round(float(np.abs(err).mean()), 3),
             "train_mean_error_kg": round(float(err.mean()), 3),
             "shape_model": f"{model.name} ({model.stat().st_size} bytes)" if model.is_file() else None,
         }
         log(
-            f"{sex}: density {rho:.1f} kg/m^3 on {len(err)} training bodies, "
+            f"{sex}: density {dens.base:.1f} kg/m^3 {dens.slope:+.1f} per unit of waist/hip "
+            f"on {len(err)} training bodies, "
             f"mean abs error {np.abs(err).mean():.2f} kg"
         )
     tmp = DENSITY_JSON.with_name(DENSITY_JSON.name + ".tmp")
@@ -202,7 +233,7 @@ def mass_report(data_dir=None, n_default: int | None = None, seed: int = 0) -> s
     """Held-out mass accuracy: density * volume of the all-26 bodies vs true weight, next to regressions."""
     from bodysize_addon.volume import load_densities
 
-    rho = load_densities(DENSITY_JSON)
+    dens = load_densities(DENSITY_JSON)
     lines = [
         "| sex | held-out bodies | body mass (density x volume) | default generator (predicted-weight term) "
         "| linear regression on the 26 | mean weight |",
@@ -212,7 +243,7 @@ def mass_report(data_dir=None, n_default: int | None = None, seed: int = 0) -> s
         rows, _, train, _ = people(sex, data_dir)
         b = load_bodies(sex, "test")
         truth = b["weight_kg"]
-        mass = rho[sex] * b["volume_m3"]
+        mass = masses(dens[sex], b)
         # linear regression of weight on the 26 = the 27-variable Gaussian's conditional mean
         model = MeasurementModel.fit(rows[train])
         reg = model.predict_rows(list(KEYS), rows[b["rows"]][:, :26])[:, -1]
@@ -235,13 +266,15 @@ def _default_generator_mass(sex, rows, idx, n, seed):
 
     cache = BUILD / f"default_mass_{sex}.npz"
     use = subsample(idx, n, seed)
+    gen = Generator(sex)
+    # the cached masses are of the densities they were weighed with (a refit makes new bodies)
+    key = np.array([gen.density.base, gen.density.slope])
     if cache.is_file():
         with np.load(cache, allow_pickle=False) as f:
-            if np.array_equal(f["rows"], use):
+            if np.array_equal(f["rows"], use) and "density" in f.files and np.array_equal(f["density"], key):
                 return f["rows"], f["mass_kg"]
-    gen = Generator(sex)
     mass = np.array([gen.generate({k: float(rows[r, j]) for j, k in enumerate(KEYS)}).measured[WEIGHT] for r in use])
-    np.savez(cache, rows=use, mass_kg=mass)
+    np.savez(cache, rows=use, mass_kg=mass, density=key)
     return use, mass
 
 

@@ -157,7 +157,7 @@ def settle_now() -> bool:
         measured = measure(v)
         gen = session.generator(bpy.context, job["sex"])
         if "weight" in pred.values and gen.density is not None:
-            measured["weight"] = gen.mass(v)  # kg: a locked weight conditioned the prediction
+            measured["weight"] = gen.mass(v, measured)  # kg: a locked weight conditioned the prediction
         body = SimpleNamespace(
             targets=dict(pred.values),
             source=dict(pred.source),

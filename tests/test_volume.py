@@ -115,10 +115,18 @@ def test_template_body_is_closed_and_about_55_litres(template):
 
 def test_densities_file_is_read_and_checked(tmp_path):
     good = load_densities()
-    assert set(good) == {"female", "male"} and all(900 < d < 1200 for d in good.values())
+    assert set(good) == {"female", "male"} and all(900 < d.base < 1200 for d in good.values())
     bad = tmp_path / "d.json"
     bad.write_text('{"female": {"density_kg_m3": 5}, "male": {"density_kg_m3": 1000}}')
     with pytest.raises(BodysizeError, match="female density 5.0 kg/m"):
+        load_densities(bad)
+    bad.write_text('{"female": {"density_kg_m3": 1030}, "male": {"density_kg_m3": 1020, "waist_hip_slope_kg_m3": "x"}}')
+    with pytest.raises(BodysizeError, match="no density_kg_m3 for male"):
+        load_densities(bad)
+    bad.write_text(
+        '{"female": {"density_kg_m3": 1030, "waist_hip_slope_kg_m3": -5000}, "male": {"density_kg_m3": 1020}}'
+    )
+    with pytest.raises(BodysizeError, match="female waist/hip slope -5000.0 kg/m"):
         load_densities(bad)
     bad.write_text("{not json")
     with pytest.raises(BodysizeError, match="not a readable density file"):
@@ -148,3 +156,16 @@ def test_refinement_volume_term_hits_a_weight_and_keeps_the_lengths(template):
     assert abs(rho * body_volume(free) - m0) < 0.005 * m0
     with pytest.raises(BodysizeError, match="density"):
         refine(x, dict(targets))
+
+
+def test_a_density_falls_with_the_waist_for_the_hips():
+    """Density = base + slope (waist/hip - 0.9), the ratio clamped to 0.65-1.15: a woman with a
+    thick waist for her hips weighs less per litre; no slope, one density for every body."""
+    from bodysize_addon.volume import Density
+
+    d = Density(1030.0, -175.0)
+    assert d.at() == d.at({"waist_girth": 900.0, "hip_girth": 1000.0}) == 1030.0
+    assert d.at({"waist_girth": 1000.0, "hip_girth": 1000.0}) == pytest.approx(1030.0 - 17.5)
+    assert d.at({"waist_girth": 700.0, "hip_girth": 1000.0}) == pytest.approx(1030.0 + 35.0)
+    assert d.at({"waist_girth": 3000.0, "hip_girth": 1000.0}) == pytest.approx(1030.0 - 0.25 * 175.0)  # clamped
+    assert Density(1030.0).at({"waist_girth": 1000.0, "hip_girth": 1000.0}) == 1030.0

@@ -35,7 +35,7 @@ def male():
 )
 def test_a_given_weight_is_realised_and_the_lengths_still_hit(male, given):
     body = male.generate(given)
-    mass = density("male") * body_volume(body.vertices)
+    mass = density("male", body.measured) * body_volume(body.vertices)  # its own waist/hip ratio
     assert body.measured["weight"] == pytest.approx(mass, rel=1e-9)
     assert abs(mass - given["weight"]) <= 0.01 * given["weight"], mass  # within 1 %
     for k in given:
@@ -46,6 +46,24 @@ def test_a_given_weight_is_realised_and_the_lengths_still_hit(male, given):
     assert rep["measured"] == pytest.approx(mass, abs=0.01) and rep["error"] == pytest.approx(
         mass - given["weight"], abs=0.02
     )
+
+
+def test_a_body_is_weighed_with_the_density_of_its_own_waist_for_its_hips():
+    """With a steep slope (-400 kg/m^3 per unit of waist/hip) a given weight is still hit, and the
+    body's mass is the density at its measured ratio: a thick-waisted man is lighter per litre."""
+    from bodysize_addon.volume import Density
+
+    d = Density(1020.0, -400.0)
+    gen = Generator("male", density=d)
+    thick = gen.generate({"stature": 1750.0, "waist_girth": 1050.0, "hip_girth": 1000.0, "weight": 90.0})
+    ratio = thick.measured["waist_girth"] / thick.measured["hip_girth"]
+    assert ratio > 1.0
+    rho = d.at(thick.measured)
+    assert rho == pytest.approx(1020.0 - 400.0 * (ratio - 0.9)) and rho < 980.0
+    assert thick.measured["weight"] == pytest.approx(rho * body_volume(thick.vertices), rel=1e-9)
+    assert abs(thick.measured["weight"] - 90.0) <= 0.9  # within 1 %
+    for k in ("stature", "waist_girth", "hip_girth"):
+        assert abs(thick.measured[k] - thick.targets[k]) < 2.0, k
 
 
 def test_weight_changes_the_body_where_a_person_would(male):
