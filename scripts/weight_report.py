@@ -170,28 +170,32 @@ def masses(dens, b: dict) -> np.ndarray:
     return np.asarray(rho) * b["volume_m3"]
 
 
-def fit_density(weight_kg: np.ndarray, volume_m3: np.ndarray, waist_hip: np.ndarray):
+def fit_density(weight_kg: np.ndarray, volume_m3: np.ndarray, waist_hip: np.ndarray | None):
     """The :class:`bodysize_addon.volume.Density` (base, slope) minimising sum |w - rho(waist/hip) V|.
 
-    A linear program (least absolute deviations): rho = base + slope * (clamped ratio - ref).
+    A linear program (least absolute deviations): rho = base + slope * (clamped ratio - ref);
+    ``waist_hip`` None: slope 0, one density for every body.
     """
     from scipy.optimize import linprog
 
     from bodysize_addon.volume import WAIST_HIP_RANGE, WAIST_HIP_REF, Density
 
-    x = np.clip(waist_hip, *WAIST_HIP_RANGE) - WAIST_HIP_REF
     n = len(weight_kg)
-    A = np.column_stack([volume_m3, x * volume_m3])  # (n, 2): mass = A @ (base, slope)
-    # variables (base, slope, u_1..u_n): minimise sum u subject to |A p - w| <= u
+    A = volume_m3[:, None]
+    if waist_hip is not None:
+        x = np.clip(waist_hip, *WAIST_HIP_RANGE) - WAIST_HIP_REF
+        A = np.column_stack([volume_m3, x * volume_m3])  # (n, 2): mass = A @ (base, slope)
+    k = A.shape[1]
+    # variables (base[, slope], u_1..u_n): minimise sum u subject to |A p - w| <= u
     eye = np.eye(n)
     A_ub = np.block([[A, -eye], [-A, -eye]])
     b_ub = np.r_[weight_kg, -weight_kg]
-    cost = np.r_[0.0, 0.0, np.ones(n)]
-    bounds = [(None, None), (None, None)] + [(0, None)] * n
+    cost = np.r_[np.zeros(k), np.ones(n)]
+    bounds = [(None, None)] * k + [(0, None)] * n
     res = linprog(cost, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")
     if not res.success:
         raise SystemExit(f"density fit failed: {res.message}")
-    return Density(float(res.x[0]), float(res.x[1]))
+    return Density(*map(float, res.x[:k]))
 
 
 def write_densities(log=print) -> dict:
@@ -235,15 +239,17 @@ def mass_report(data_dir=None, n_default: int | None = None, seed: int = 0) -> s
 
     dens = load_densities(DENSITY_JSON)
     lines = [
-        "| sex | held-out bodies | body mass (density x volume) | default generator (predicted-weight term) "
-        "| linear regression on the 26 | mean weight |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| sex | held-out bodies | body mass (density x volume) | same, one density per sex "
+        "| default generator (predicted-weight term) | linear regression on the 26 | mean weight |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for sex in SEXES:
         rows, _, train, _ = people(sex, data_dir)
         b = load_bodies(sex, "test")
         truth = b["weight_kg"]
         mass = masses(dens[sex], b)
+        tr = load_bodies(sex, "train")  # the density's own training bodies, fitted without the slope
+        flat = masses(fit_density(tr["weight_kg"], tr["volume_m3"], None), b)
         # linear regression of weight on the 26 = the 27-variable Gaussian's conditional mean
         model = MeasurementModel.fit(rows[train])
         reg = model.predict_rows(list(KEYS), rows[b["rows"]][:, :26])[:, -1]
@@ -254,7 +260,8 @@ def mass_report(data_dir=None, n_default: int | None = None, seed: int = 0) -> s
             d_txt = f"{np.abs(default[1] - rows[default[0], -1]).mean():.2f} kg (n={len(default[0])})"
         lines.append(
             f"| {sex} | {len(truth)} | {np.abs(mass - truth).mean():.2f} kg "
-            f"(bias {np.mean(mass - truth):+.2f}) | {d_txt} | {np.abs(reg - truth).mean():.2f} kg "
+            f"(bias {np.mean(mass - truth):+.2f}) | {np.abs(flat - truth).mean():.2f} kg "
+            f"(bias {np.mean(flat - truth):+.2f}) | {d_txt} | {np.abs(reg - truth).mean():.2f} kg "
             f"| {np.abs(model.mean[-1] - truth).mean():.2f} kg |"
         )
     return "\n".join(lines)
