@@ -388,12 +388,13 @@ class Generator:
             targets.update(_tapeable_back(targets, source))
             weights = {k: weights[k] for k in rkeys}
             rslack = {k: slack[k] for k in rkeys}
-            # one density through the refinement: the one of the body it aims at (the targets'
-            # waist/hip ratio); the refined body's mass is then weighed with its own ratio
-            rho = self.density.at(pred.values) if with_mass else None
 
-            def refined_body(start, key_weights):
+            def refined_body(start, start_measured, key_weights):
                 # (refined vertices, their measured values incl. the mass, info) of one refine() call
+                # (the density is the start's, at its waist/hip ratio: a call moves the ratio little,
+                # and the refined body is weighed again at its own; the targets' ratio, ~15 mm off
+                # in a predicted waist or hip, missed a given weight by ~0.3 kg and cost a pass)
+                rho = self.density.at(start_measured) if with_mass else None
                 info = {}
                 sub_t = {k: targets[k] for k in key_weights}
                 sub_s = {k: rslack[k] for k in key_weights}
@@ -420,7 +421,7 @@ class Generator:
                     miss = [k for k in pass_keys if abs(measured[k] - pred.values[k]) > slack[k] + tol[k]]
                     if not miss or (gain is not None and gain < PASS_MIN_GAIN and not given_missed(measured)):
                         break
-                    new, new_measured, info = refined_body(vertices, kw)
+                    new, new_measured, info = refined_body(vertices, measured, kw)
                     if new_measured is None or info.get("kept_start"):
                         break  # no improvement possible from here
                     score = objective(new_measured, sub_t, kw, sub_s)
@@ -470,7 +471,7 @@ class Generator:
                     for k in rkeys
                     if k in given_targets or k != WEIGHT
                 }
-                new, new_measured, info = refined_body(vertices, light)
+                new, new_measured, info = refined_body(vertices, measured, light)
                 if (
                     not info.get("kept_start")
                     and new_measured is not None
