@@ -43,7 +43,7 @@ from .keys import check_sex
 
 DENSITY_RANGE = (500.0, 2000.0)  # kg/m^3: anything outside is not a body's (water is 1000)
 WAIST_HIP_REF = 0.9  # the waist/hip girth ratio at which a density is its base value
-# ratios are clamped to this range: it holds ANSUR II's 0.1 %-99.9 % of either sex, and the
+# ratios are clamped to this range (it holds every ANSUR II person but one man, at 1.22): the
 # slope is not extrapolated beyond the people it was fitted on
 WAIST_HIP_RANGE = (0.65, 1.15)
 SLOPE_RANGE = (-1000.0, 1000.0)  # kg/m^3 per unit of waist/hip: larger is no body's
