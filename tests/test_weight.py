@@ -93,7 +93,8 @@ def test_cli_generate_with_weight_and_its_report(tmp_path, capsys):
     assert _cli("measure", str(out), "--sex", "female", "--json") == 0
     data = json.loads(capsys.readouterr().out)
     assert abs(data["weight"] - 72.5) <= 0.725 and data["volume_l"] == pytest.approx(
-        1000 * data["weight"] / density("female", data), abs=0.02  # at the body's own waist/hip
+        1000 * data["weight"] / density("female", data),
+        abs=0.02,  # at the body's own waist/hip
     )
     assert _cli("measure", str(out)) == 0
     text = capsys.readouterr().out
