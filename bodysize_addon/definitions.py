@@ -110,6 +110,11 @@ class Measurer:
         Returns (aligned (n,3), orthogonal (3,3) rot)."""
         return align_about_z(v, self.ref_xy, self.ref_centre)
 
+    def occiput(self, aligned: np.ndarray) -> int:
+        """Vertex id of the opisthocranion on aligned vertices (n, 3): the most posterior head-back candidate."""
+        c = self.lm.candidates["head_back"]
+        return int(c[np.argmax(aligned[c, 1])])
+
     def section(self, v, normal, point, mesh: Mesh | None = None) -> Section:
         """Plane section of ``mesh`` (default: whole body) split into connected loops."""
         return section(v, normal, point, mesh or self.full)
@@ -175,7 +180,7 @@ class Body:
         self.top = int(np.argmax(z))
         self.crotch = int(lm.candidates["crotch"][np.argmin(z[lm.candidates["crotch"]])])
         self.buttock = int(lm.candidates["buttock"][np.argmax(y[lm.candidates["buttock"]])])
-        self.occiput = int(lm.candidates["head_back"][np.argmax(y[lm.candidates["head_back"]])])
+        self.occiput = ms.occiput(self.v)
         self.x_in = X_AXIS @ self.rot  # the template's left-right axis in the input frame
 
     # -- building blocks ----------------------------------------------------------------

@@ -338,8 +338,7 @@ def _terms(keys, gauges, x):
         if k == "head_girth":
             # a plane through another occiput candidate is another tape: a synthetic test man's
             # rounds flipped it, each ending further from his targets than his start
-            c = lm.candidates["head_back"]
-            hinge("head_back", int(c[np.argmax(frame()[0][c, 1])]))
+            hinge("head_back", get_measurer().occiput(frame()[0]))
         for leaf, f in leaves(g):
             if k == "waist_back_length" and leaf.kind == "polyline":
                 try:

@@ -209,9 +209,16 @@ class Density:
         """kg/m^3 of a body with ``values`` {key: mm} (its waist_girth and hip_girth); None: ``base``."""
         if values is None or not self.slope:
             return self.base
-        lo, hi = WAIST_HIP_RANGE
-        ratio = min(max(float(values["waist_girth"]) / float(values["hip_girth"]), lo), hi)
-        return self.base + self.slope * (ratio - WAIST_HIP_REF)
+        return float(self.at_ratio(float(values["waist_girth"]) / float(values["hip_girth"])))
+
+    def at_ratio(self, ratio):
+        """kg/m^3 at waist/hip girth ratios (a number or an array)."""
+        return self.base + self.slope * waist_hip_offset(ratio)
+
+
+def waist_hip_offset(ratio):
+    """The ratio (number or array) clamped to ``WAIST_HIP_RANGE``, minus ``WAIST_HIP_REF``: what the slope multiplies."""
+    return np.clip(ratio, *WAIST_HIP_RANGE) - WAIST_HIP_REF
 
 
 def load_densities(path: str | Path | None = None) -> dict[str, Density]:

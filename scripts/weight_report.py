@@ -166,8 +166,7 @@ def load_bodies(sex: str, split: str) -> dict:
 # ---------------------------------------------------------------------------- density
 def masses(dens, b: dict) -> np.ndarray:
     """(n,) kg: density (a :class:`bodysize_addon.volume.Density`) x volume of the bodies ``b``."""
-    rho = [dens.at({"waist_girth": wh, "hip_girth": 1.0}) for wh in b["waist_hip"]]
-    return np.asarray(rho) * b["volume_m3"]
+    return dens.at_ratio(b["waist_hip"]) * b["volume_m3"]
 
 
 def fit_density(weight_kg: np.ndarray, volume_m3: np.ndarray, waist_hip: np.ndarray | None):
@@ -178,12 +177,12 @@ def fit_density(weight_kg: np.ndarray, volume_m3: np.ndarray, waist_hip: np.ndar
     """
     from scipy.optimize import linprog
 
-    from bodysize_addon.volume import WAIST_HIP_RANGE, WAIST_HIP_REF, Density
+    from bodysize_addon.volume import Density, waist_hip_offset
 
     n = len(weight_kg)
     A = volume_m3[:, None]
     if waist_hip is not None:
-        x = np.clip(waist_hip, *WAIST_HIP_RANGE) - WAIST_HIP_REF
+        x = waist_hip_offset(waist_hip)
         A = np.column_stack([volume_m3, x * volume_m3])  # (n, 2): mass = A @ (base, slope)
     k = A.shape[1]
     # variables (base[, slope], u_1..u_n): minimise sum u subject to |A p - w| <= u
@@ -270,16 +269,18 @@ def mass_report(data_dir=None, n_default: int | None = None, seed: int = 0) -> s
 def _default_generator_mass(sex, rows, idx, n, seed):
     """(rows used, body masses kg) of the default Generator (with its predicted-weight term) from all 26."""
     from bodysize_addon.generate import Generator
+    from bodysize_addon.volume import density_model
 
     cache = BUILD / f"default_mass_{sex}.npz"
     use = subsample(idx, n, seed)
-    gen = Generator(sex)
     # the cached masses are of the densities they were weighed with (a refit makes new bodies)
-    key = np.array([gen.density.base, gen.density.slope])
+    dens = density_model(sex)
+    key = np.array([dens.base, dens.slope])
     if cache.is_file():
         with np.load(cache, allow_pickle=False) as f:
             if np.array_equal(f["rows"], use) and "density" in f.files and np.array_equal(f["density"], key):
                 return f["rows"], f["mass_kg"]
+    gen = Generator(sex)
     mass = np.array([gen.generate({k: float(rows[r, j]) for j, k in enumerate(KEYS)}).measured[WEIGHT] for r in use])
     np.savez(cache, rows=use, mass_kg=mass, density=key)
     return use, mass
