@@ -418,7 +418,10 @@ class Generator:
                 best = objective(measured, sub_t, kw, sub_s)
                 gain = None  # the last pass's share of the objective taken off
                 for _ in range(1 + EXTRA_REFINE_PASSES):
-                    miss = [k for k in pass_keys if abs(measured[k] - pred.values[k]) > slack[k] + tol[k]]
+                    # against what refinement aims at: a given back length no tape can be is aimed at the
+                    # drop, and measured against the asked value it called a pass that could not gain
+                    # (held-out women whose back is 13-17 mm below the drop ran 6 refine calls, not 2)
+                    miss = [k for k in pass_keys if abs(measured[k] - targets[k]) > slack[k] + tol[k]]
                     if not miss or (gain is not None and gain < PASS_MIN_GAIN and not given_missed(measured)):
                         break
                     new, new_measured, info = refined_body(vertices, measured, kw)

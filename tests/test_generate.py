@@ -246,16 +246,28 @@ def test_refinement_keeps_the_head_tape_on_one_occiput():
     assert max(map(abs, misses.values())) < 1.0, misses
 
 
-def test_a_back_length_no_tape_can_be_is_missed_alone():
+def test_a_back_length_no_tape_can_be_is_missed_alone(monkeypatch):
     """Held-out ANSUR II woman #14: back length 418 mm asked, 17 mm below her cervicale - waist height
     drop.  The body's tape stops at the drop, and the 25 values a body can have are still hit
-    (pulled towards 418 instead, refinement bent her waist girth 6 mm and cervicale 2.6 mm off)."""
+    (pulled towards 418 instead, refinement bent her waist girth 6 mm and cervicale 2.6 mm off).
+    Once the tape is at the drop, no further pass chases the asked value (measured against 418, every
+    pass looked like a miss: six refine calls instead of three)."""
+    import bodysize_addon.refine as refine_module
     from bodysize_addon.generate import Generator
 
     values = (1617, 1378, 1318, 1137, 943, 803, 765, 425, 311, 245, 418, 557, 380, 993, 924, 1076, 642, 367,
               221, 291, 268, 151, 376, 276, 327, 377)  # fmt: skip
     given = dict(zip(KEYS, map(float, values)))
+    calls = []
+    real = refine_module.refine
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(refine_module, "refine", counted)
     body = Generator("female").generate(given)
+    assert len(calls) <= 3
     drop = given["cervicale_height"] - given["waist_height"]
     assert body.measured["waist_back_length"] == pytest.approx(drop, abs=2.0)
     assert body.targets["waist_back_length"] == 418.0  # the report keeps what was asked
