@@ -153,18 +153,17 @@ class Refiner:
         """
         cols = np.zeros((N_VERTICES, 3, len(fields)))
         need = sorted({v for at, _ in fields for v in at if v not in self._green})
-        todo = [(c, j) for j, (_, rest) in enumerate(fields) for c in range(3) if np.any(rest[:, c])]
-        rhs = np.zeros((N_VERTICES, len(need) + len(todo)))
+        rests = np.stack([rest for _, rest in fields], axis=-1) if fields else np.zeros((N_VERTICES, 3, 0))
+        j_idx, c_idx = np.nonzero(np.any(rests != 0.0, axis=0).T)  # each field's non-zero coordinates, field by field
+        rhs = np.zeros((N_VERTICES, len(need) + len(c_idx)))
         rhs[need, np.arange(len(need))] = 1.0
-        for i, (c, j) in enumerate(todo):
-            rhs[:, len(need) + i] = fields[j][1][:, c]
+        rhs[:, len(need) :] = rests[:, c_idx, j_idx]
         sol = self.solve(rhs)
         for i, v in enumerate(need):
             self._green[v] = sol[:, i].copy()
             if len(self._green) > GREEN_CACHE:
                 self._green.popitem(last=False)
-        for i, (c, j) in enumerate(todo):
-            cols[:, c, j] = sol[:, len(need) + i]
+        cols[:, c_idx, j_idx] = sol[:, len(need) :]
         for j, (at, _) in enumerate(fields):
             for v, g in at.items():
                 gv = self._green[v]
@@ -460,8 +459,19 @@ def _field_dense(field) -> np.ndarray:
     return out
 
 
-def _sparse_cols(img: np.ndarray) -> sparse.csc_matrix:
-    return sparse.csc_matrix(img)
+def _fields_sparse(fields: list) -> sparse.csc_matrix:
+    """(3 * 13380, k) CSC matrix of k gradient fields (:func:`_field_dense` of each, flattened).
+
+    A tape's field is non-zero at ~100 of the 40,140 entries: built from those, not by
+    scanning a dense (40,140, k) block (which cost ~7 ms a round).
+    """
+    cols = [_field_dense(f).ravel() for f in fields]
+    idx = [np.flatnonzero(c) for c in cols]
+    indptr = np.zeros(len(cols) + 1, dtype=np.int64)
+    np.cumsum([len(i) for i in idx], out=indptr[1:])
+    data = np.concatenate([c[i] for c, i in zip(cols, idx)] + [np.zeros(0)])
+    indices = np.concatenate(idx + [np.zeros(0, dtype=np.int64)])
+    return sparse.csc_matrix((data, indices, indptr), shape=(3 * N_VERTICES, len(cols)))
 
 
 class _RoundProblem:
@@ -616,12 +626,12 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
     # raw basis columns (3 * 13380, nb) mm, smoothness not yet orthonormalised, kept as
     # contiguous blocks of columns (one per round) and joined once per round
     raw = np.zeros((3 * N_VERTICES, 0))
-    images = []  # the new columns' A-images (3 * 13380, k), one block per round
+    images = []  # the new columns' A-images, sparse (3 * 13380, k), one block per round
     if landmark_only:
         leaves0 = [_Leaf(leaf, x0) for g in gauges for leaf, _ in leaves(g)]
         S = _stretch_fields(leaves0, x0[:, 2])
         raw = S.reshape(3 * N_VERTICES, S.shape[2])
-        images.append((refiner.A @ S.reshape(N_VERTICES, -1)).reshape(raw.shape))
+        images.append(sparse.csc_matrix((refiner.A @ S.reshape(N_VERTICES, -1)).reshape(raw.shape)))
     band = np.zeros(n_t) if slack is None else slack
     d = np.zeros((N_VERTICES, 3))
     c = np.zeros(0)  # d = raw @ c
@@ -658,14 +668,14 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
         n_old = M.shape[0]  # columns whose smoothness products are known
         raw = np.hstack([raw, new.reshape(3 * N_VERTICES, len(fields))])
         if fields:
-            images.append(np.stack([_field_dense(fld) for fld in fields], axis=-1).reshape(-1, len(fields)))
+            images.append(_fields_sparse(fields))
         nb = raw.shape[1]
         if nb == 0:  # no gauge responds to any displacement: nothing to do
             break
         # M = raw^T A raw from the (sparse) A-images: no dense 40,140 x nb x nb product
-        img = np.hstack(images) if images else np.zeros((raw.shape[0], 0))
+        img = sparse.hstack(images, format="csc") if images else sparse.csc_matrix((raw.shape[0], 0))
         images = []
-        M_new = _sparse_cols(img).T @ raw  # (new, nb)
+        M_new = img.T @ raw  # (new, nb)
         M_full = np.zeros((nb, nb))
         M_full[:n_old, :n_old] = M
         M_full[n_old:, :] = M_new
