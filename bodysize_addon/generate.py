@@ -17,7 +17,7 @@ model, the measurement model, the decoder's factorisations) so that each
    no training body can have, men's chest breadth, is asked as given:
    ``NO_FEEDBACK``);
 5. optional refinement (:mod:`.refine`) towards the targets: given values with
-   weight 1.0, predicted ones with weight 0.5 and only when missed by > 15 mm;
+   weight 4, predicted ones with weight 2 and only when missed by > 15 mm;
    a given back length shorter than cervicale - waist height, which no tape
    can be, is refined towards that drop (``_tapeable_back``) so that it does
    not bend the given heights and girths.  Refinement is repeated from the
@@ -36,8 +36,8 @@ is named in ``GeneratedBody.warnings``.
 
 Body weight (kg): given or predicted by the ANSUR II model like the 26, the
 body's mass is its density (per sex, by its waist/hip ratio) * enclosed volume
-(:mod:`.volume`); refinement pulls it onto a given weight (weight 1.0) or back
-within 2 kg of a predicted one (weight 0.5), as for a measurement.
+(:mod:`.volume`); refinement pulls it onto a given weight (weight 4) or back
+within 2 kg of a predicted one (weight 2), as for a measurement.
 """
 
 from __future__ import annotations
@@ -52,8 +52,12 @@ import numpy as np
 from .errors import BodysizeError
 from .keys import KEYS, check_sex, check_values
 
-GIVEN_WEIGHT = 1.0
-PREDICTED_WEIGHT = 0.5
+# Refinement's weights of a given and a predicted key against its smoothness energy (per mm^2).
+# At 1.0 / 0.5 the smoothness held the first refine call's heights 1.0-1.6 mm off, and a whole
+# further call (~0.25 s) followed; at 4 / 2 (the same ratio) fewer calls follow and the bodies are
+# nearer (docs/refinement.md, "Fit weight").
+GIVEN_WEIGHT = 4.0
+PREDICTED_WEIGHT = 2.0
 PREDICTED_TOLERANCE_MM = 15.0
 REFINE_TOLERANCE_MM = 1.0  # a key this close to its target (or its band) needs no further pass
 PREDICTED_OVERSHOOT_MM = 5.0  # a predicted key this far outside its band is worth another pass
@@ -61,7 +65,7 @@ EXTRA_REFINE_PASSES = 2
 # once every given value is within MISS_WARNING_MM, a pass that brought the objective down by
 # less than this share is the last: further passes creep (~0.05 mm each) at ~1 s apiece
 PASS_MIN_GAIN = 0.1
-GIVEN_ONLY_PREDICTED_WEIGHT = 0.02  # predicted keys' weight in the last pass for missed given keys
+GIVEN_ONLY_PREDICTED_WEIGHT = 0.08  # predicted keys' weight in the last pass for missed given keys (1/50 of a given)
 MISS_WARNING_MM = 2.0  # a given value missed by more than this is named in the warnings
 FALLBACK_BLENDS = (0.5, 0.0)  # shares of the (scaled) targets' distance from the mean tried after a failed decode
 WEIGHT = "weight"
