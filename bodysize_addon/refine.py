@@ -69,7 +69,7 @@ GAMMA_BILAPLACIAN = 0.05  # thin-plate weight of energy="smooth"
 EPS = 1e-6  # pins the free translation so the smoothness matrix is invertible
 ENERGIES = ("smooth", "paper")
 MAX_ROUNDS = 3
-TOL_MM = 0.5  # a round is enough once every re-located tape agrees with the fixed one about its residual (mm)
+TOL_MM = 1.0  # a round is enough once every re-located tape agrees with the fixed one about its residual (mm)
 # least squares stops once a step takes less than this share off the cost (ftol; xtol and gtol
 # alike): gauges are piecewise smooth (hulls, dead zones), and below it the steps only zig-zag
 # along a kink, ~0.001 mm apiece
