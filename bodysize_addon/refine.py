@@ -78,7 +78,7 @@ TR_SOLVER = "exact"
 KNOT_GAP_MM = 20.0  # height landmarks closer than this share one stretch knot
 FLOOR_BAND_MM = 15.0  # vertices this close to the floor (crown) may become the lowest (highest) one
 HINGE_MARGIN_MM = 0.5  # the located buttock (occiput) stays this much more posterior than the other candidates
-HINGE_WEIGHT = 10.0  # times the largest target weight: a hinge outweighs every target alike
+HINGE_WEIGHT = 10.0
 Z_UP = np.array([0.0, 0.0, 1.0])
 GREEN_CACHE = 256  # scalar Green's functions of landmark vertices kept per template (~107 kB each)
 # A mass residual of 1 is this many kg: 0.1 kg ~ 1 mm, so 1 % of a 70 kg body weighs like a 7 mm miss
@@ -508,9 +508,6 @@ class _RoundProblem:
         )
         self.S_order = np.argsort(self.rows_of, kind="stable")  # S.data[i] is gflat[S_order[i]]
         self.hinges = [tm for tm in terms if tm.kind == "hinge"]
-        # relative to the targets' weights, so that scaling every weight (against the smoothness)
-        # leaves the hinges as strong compared with the targets as before
-        self.wh = math.sqrt(HINGE_WEIGHT * (float(np.max(sw**2)) if len(sw) else 1.0))
         self.cache = {}
 
     def gauges_at(self, z):
@@ -573,7 +570,7 @@ class _RoundProblem:
         return r + J @ (z - z_ref), J
 
     def fun(self, z):
-        n_t, wh = self.n_t, self.wh
+        n_t, wh = self.n_t, math.sqrt(HINGE_WEIGHT)
         vals = self.gauges_at(z)[0]
         parts = [self.sw * _dead_zone(vals[:n_t] - self.t, self.band)[0], wh * np.maximum(vals[n_t:], 0.0)]
         if self.mass is not None:
@@ -582,7 +579,7 @@ class _RoundProblem:
         return np.concatenate(parts + [z])
 
     def jac(self, z):
-        n_t, wh = self.n_t, self.wh
+        n_t, wh = self.n_t, math.sqrt(HINGE_WEIGHT)
         vals, J = self.gauges_at(z)
         gate = np.r_[self.sw * _dead_zone(vals[:n_t] - self.t, self.band)[1], wh * (vals[n_t:] > 0.0)]
         blocks = [gate[:, None] * J]

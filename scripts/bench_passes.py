@@ -1,7 +1,7 @@
 """Refined ``generate`` under several settings of its refinement, interleaved on the same held-out people.
 
 A setting is a set of values for generate's and refine's module constants (the fit weights,
-refine's round tolerance ``tol_mm``, ...).  For every held-out ANSUR II person (all 26 given),
+``HINGE_WEIGHT``, refine's round tolerance ``tol_mm``, ...).  For every held-out ANSUR II person (all 26 given),
 each setting makes the refined body in turn, in one process, so the machine's drifting speed
 touches all settings alike.  Prints per setting: median and mean process time of ``generate``
 (ms), refine calls a body (the first plus generate's further passes), mean absolute error of
@@ -10,7 +10,7 @@ smoothness energy of the refinement displacements (summed over a body's calls).
 
 "before" is the settings of 2026-12-17 (fit weights 1.0 / 0.5, ``tol_mm`` 0.5); "now" is the
 code's defaults.  ``--setting NAME='{"GIVEN_WEIGHT": 2, "tol_mm": 1.0}'`` adds one (generate's
-constants by name; ``tol_mm`` and ``max_rounds`` are refine's keyword defaults).
+or else refine's constants by name; ``tol_mm`` and ``max_rounds`` are refine's keyword defaults).
 
 Usage: OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/bench_passes.py --sex female [--first 1] [--n 60]
 """
@@ -48,7 +48,11 @@ def main() -> int:
         name, _, spec = s.partition("=")
         settings[name] = json.loads(spec)
     real_refine = refine_module.refine
-    defaults = {k: getattr(generate_module, k) for v in settings.values() for k in v if k not in REFINE_KWARGS}
+
+    def module_of(name):
+        return generate_module if hasattr(generate_module, name) else refine_module
+
+    defaults = {k: getattr(module_of(k), k) for v in settings.values() for k in v if k not in REFINE_KWARGS}
     kw_defaults = dict(real_refine.__kwdefaults__)
     tally = {"calls": 0, "smooth": 0.0}
 
@@ -66,7 +70,7 @@ def main() -> int:
     for p in people[args.first : args.first + args.n]:
         for name, setting in settings.items():
             for k, v in defaults.items():
-                setattr(generate_module, k, setting.get(k, v))
+                setattr(module_of(k), k, setting.get(k, v))
             for k in REFINE_KWARGS:
                 real_refine.__kwdefaults__[k] = setting.get(k, kw_defaults[k])
             tally.update(calls=0, smooth=0.0)
