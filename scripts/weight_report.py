@@ -220,10 +220,13 @@ def write_densities(log=print) -> dict:
             "train_mean_error_kg": round(float(err.mean()), 3),
             "shape_model": f"{model.name} ({model.stat().st_size} bytes)" if model.is_file() else None,
         }
+        flat = fit_density(b["weight_kg"], b["volume_m3"], None)  # for comparison: one density per sex
+        flat_err = masses(flat, b) - b["weight_kg"]
         log(
             f"{sex}: density {dens.base:.1f} kg/m^3 {dens.slope:+.1f} per unit of waist/hip "
             f"on {len(err)} training bodies, "
-            f"mean abs error {np.abs(err).mean():.2f} kg"
+            f"mean abs error {np.abs(err).mean():.2f} kg, mean error {err.mean():+.2f} kg "
+            f"(one density per sex: {flat.base:.1f} kg/m^3, mean abs error {np.abs(flat_err).mean():.2f} kg)"
         )
     tmp = DENSITY_JSON.with_name(DENSITY_JSON.name + ".tmp")
     tmp.write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
