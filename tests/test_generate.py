@@ -246,18 +246,10 @@ def test_refinement_keeps_the_head_tape_on_one_occiput():
     assert max(map(abs, misses.values())) < 1.0, misses
 
 
-def test_a_back_length_no_tape_can_be_is_missed_alone(monkeypatch):
-    """Held-out ANSUR II woman #14: back length 418 mm asked, 17 mm below her cervicale - waist height
-    drop.  The body's tape stops at the drop, and the 25 values a body can have are still hit
-    (pulled towards 418 instead, refinement bent her waist girth 6 mm and cervicale 2.6 mm off).
-    Once the tape is at the drop, no further pass chases the asked value (measured against 418, every
-    pass looked like a miss: six refine calls instead of three)."""
+def _count_refine_calls(monkeypatch) -> list:
+    """A list that gets one entry per call of refine.refine (generate's passes call it)."""
     import bodysize_addon.refine as refine_module
-    from bodysize_addon.generate import Generator
 
-    values = (1617, 1378, 1318, 1137, 943, 803, 765, 425, 311, 245, 418, 557, 380, 993, 924, 1076, 642, 367,
-              221, 291, 268, 151, 376, 276, 327, 377)  # fmt: skip
-    given = dict(zip(KEYS, map(float, values)))
     calls = []
     real = refine_module.refine
 
@@ -266,6 +258,21 @@ def test_a_back_length_no_tape_can_be_is_missed_alone(monkeypatch):
         return real(*args, **kwargs)
 
     monkeypatch.setattr(refine_module, "refine", counted)
+    return calls
+
+
+def test_a_back_length_no_tape_can_be_is_missed_alone(monkeypatch):
+    """Held-out ANSUR II woman #14: back length 418 mm asked, 17 mm below her cervicale - waist height
+    drop.  The body's tape stops at the drop, and the 25 values a body can have are still hit
+    (pulled towards 418 instead, refinement bent her waist girth 6 mm and cervicale 2.6 mm off).
+    Once the tape is at the drop, no further pass chases the asked value (measured against 418, every
+    pass looked like a miss: six refine calls instead of three)."""
+    from bodysize_addon.generate import Generator
+
+    values = (1617, 1378, 1318, 1137, 943, 803, 765, 425, 311, 245, 418, 557, 380, 993, 924, 1076, 642, 367,
+              221, 291, 268, 151, 376, 276, 327, 377)  # fmt: skip
+    given = dict(zip(KEYS, map(float, values)))
+    calls = _count_refine_calls(monkeypatch)
     body = Generator("female").generate(given)
     assert len(calls) <= 3
     drop = given["cervicale_height"] - given["waist_height"]
@@ -281,20 +288,12 @@ def test_passes_stop_when_they_only_creep(monkeypatch):
     """Held-out ANSUR II woman #3: after the first passes every value is within 2 mm and the back
     length creeps down ~0.01 mm a pass; the passes stop there (they went on to six refinements,
     ~1 s each, for 1.72 -> 1.65 mm) and every value stays within 2 mm."""
-    import bodysize_addon.refine as refine_module
     from bodysize_addon.generate import Generator
 
     values = (1665, 1426, 1372, 1178, 995, 851, 775, 452, 326, 254, 430, 561, 394, 1065, 925, 1088, 693, 412,
               230, 362, 302, 164, 394, 312, 330, 374)  # fmt: skip
     given = dict(zip(KEYS, map(float, values)))
-    calls = []
-    real = refine_module.refine
-
-    def counted(*args, **kwargs):
-        calls.append(1)
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(refine_module, "refine", counted)
+    calls = _count_refine_calls(monkeypatch)
     body = Generator("female").generate(given)
     assert len(calls) <= 3
     misses = {k: round(body.measured[k] - given[k], 2) for k in KEYS}
