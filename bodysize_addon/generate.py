@@ -55,7 +55,7 @@ from .keys import KEYS, check_sex, check_values
 # Refinement's weights of a given and a predicted key against its smoothness energy (per mm^2).
 # At 1.0 / 0.5 the smoothness held the first refine call's heights 1.0-1.6 mm off, and a whole
 # further call (~0.25 s) followed; at 4 / 2 (the same ratio) fewer calls follow and the bodies are
-# nearer (docs/refinement.md, "Fit weight").
+# nearer (docs/refinement.md, "Fit weight and round tolerance").
 GIVEN_WEIGHT = 4.0
 PREDICTED_WEIGHT = 2.0
 PREDICTED_TOLERANCE_MM = 15.0
