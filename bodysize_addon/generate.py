@@ -377,7 +377,7 @@ class Generator:
             from .refine import objective
             from .refine import refine as refine_body
 
-            # Given keys are pulled onto their targets; predicted ones (weight 0.5) only back
+            # Given keys are pulled onto their targets; predicted ones (half the weight) only back
             # inside +-15 mm of theirs (a predicted weight: +-2 kg), also when refining the
             # others makes them drift.
             source = pred.source
