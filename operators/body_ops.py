@@ -94,9 +94,9 @@ class BODYSIZE_OT_measure_selected(bpy.types.Operator):
         if sex not in SEXES:
             sex = None
         try:  # the body's mass (kg): its enclosed volume x the fitted density of its (or the panel's) sex
-            from ..bodysize_addon.volume import body_volume, density
+            from ..bodysize_addon.volume import body_mass
 
-            values["weight"] = density(sex or s.sex, values) * body_volume(v)
+            values["weight"] = body_mass(v, sex or s.sex, values)
         except BodysizeError:
             pass  # no density file: the weight stays as it is
         # Measured values can fall outside the accepted input ranges only for a broken mesh.
