@@ -75,6 +75,7 @@ TOL_MM = 1.0  # a round is enough once every re-located tape agrees with the fix
 # along a kink, ~0.001 mm apiece
 FTOL = 1e-4
 TR_SOLVER = "exact"
+GAUSS_NEWTON_START = True  # a round's least squares starts from one Gauss-Newton step when it lowers the cost
 KNOT_GAP_MM = 20.0  # height landmarks closer than this share one stretch knot
 FLOOR_BAND_MM = 15.0  # vertices this close to the floor (crown) may become the lowest (highest) one
 HINGE_MARGIN_MM = 0.5  # the located buttock (occiput) stays this much more posterior than the other candidates
@@ -589,8 +590,26 @@ class _RoundProblem:
         return np.vstack(blocks + [np.eye(len(z))])
 
 
+def _gauss_newton_start(problem: _RoundProblem, start: np.ndarray) -> np.ndarray:
+    """``start`` (nz,) moved by one Gauss-Newton step of ``problem`` when that lowers its cost, else ``start``."""
+    # From z = 0 (a round's start body) least squares' trust region starts at radius 1 in its
+    # scaled units and grows over several evaluations to the step a body needs; the Gauss-Newton
+    # step (the residuals include z itself, so the Jacobian has full rank) lands near the solution
+    # at once (docs/refinement.md, "A Gauss-Newton start")
+    try:
+        r = problem.fun(start)
+        trial = start + np.linalg.lstsq(problem.jac(start), -r, rcond=None)[0]
+        r_trial = problem.fun(trial)
+    except _BODY_FAILURES:  # a tape's loop degenerated at the trial
+        return start
+    return trial if r_trial @ r_trial < r @ r else start
+
+
 def _least_squares(problem: _RoundProblem, start: np.ndarray):
-    """scipy's least_squares result of one round's problem from the coefficients ``start`` (nz,)."""
+    """scipy's least_squares result of one round's problem from the coefficients ``start`` (nz,)
+    (with ``GAUSS_NEWTON_START``, from :func:`_gauss_newton_start`)."""
+    if GAUSS_NEWTON_START:
+        start = _gauss_newton_start(problem, start)
     # the Jacobian is small and dense ((rows + nz) x nz): exact trust-region steps cost less than
     # the extra evaluations of lsmr's inexact ones (each evaluation re-measures every tape)
     return least_squares(

@@ -176,3 +176,23 @@ def test_the_fixed_back_tape_ends_where_the_profile_crosses_the_waist_level(temp
     after = measure(lifted)["waist_back_length"]
     assert after < measure(x)["waist_back_length"] - 5.0  # the waist level rose against the back
     assert _backline_value_grad(P @ lifted, basis)[0] == pytest.approx(after, abs=0.5)
+
+
+def test_a_gauss_newton_start_saves_evaluations_and_reaches_the_same_values(bodies, monkeypatch):
+    """Least squares starting from one Gauss-Newton step (when it lowers the cost) reaches another
+    body's measurements as the plain trust region does, in fewer evaluations of the tapes."""
+    import bodysize_addon.refine as refine_module
+
+    targets = measure(bodies[1])
+    runs = {}
+    for on in (False, True):
+        monkeypatch.setattr(refine_module, "GAUSS_NEWTON_START", on)
+        info = {}
+        out = refine(bodies[0], targets, info=info)
+        runs[on] = (measure(out), info["nfev"], info["rounds"])
+    (plain, plain_nfev, _), (gn, gn_nfev, gn_rounds) = runs[False], runs[True]
+    err = {k: abs(gn[k] - targets[k]) for k in KEYS}
+    assert max(err.values()) < 5.0 and np.mean(list(err.values())) < 1.5, err
+    assert np.mean([abs(gn[k] - plain[k]) for k in KEYS]) < 0.5
+    # the step itself evaluates the tapes twice a round (at the start and at the trial)
+    assert gn_nfev + 2 * gn_rounds < plain_nfev, (gn_nfev, gn_rounds, plain_nfev)
