@@ -17,7 +17,7 @@ import numpy as np
 from scipy import sparse
 
 from .errors import BodysizeError
-from .gauges import Gauge, both_sides, vertex_row, vertex_rows
+from .gauges import Gauge, Plane, both_sides, vertex_row, vertex_rows
 from .geometry import (
     X_AXIS,
     Z_AXIS,
@@ -201,9 +201,17 @@ class Body:
 
         return both_sides(key, one("L"), one("R"))
 
-    def girth(self, key: str, sec: Section, sel: np.ndarray, normal: np.ndarray) -> Gauge:
-        """Girth gauge of the selected section points; ``normal`` (aligned frame) mapped to the input frame."""
-        return Gauge(key, "hull", sec.rows(sel), normal=normal @ self.rot)
+    def girth(self, key: str, sec: Section, sel: np.ndarray, normal: np.ndarray, plane: Plane | None = None) -> Gauge:
+        """Girth gauge of the selected section points; ``normal`` (aligned frame) mapped to the input frame.
+
+        plane: the section's :class:`.gauges.Plane` (for refinement), or None."""
+        return Gauge(key, "hull", sec.rows(sel), normal=normal @ self.rot, plane=plane)
+
+    def level_plane(self, sec: Section, sel: np.ndarray, anchor: tuple) -> Plane:
+        """The :class:`.gauges.Plane` of a horizontal section whose level is the height of ``anchor``
+        ((vertex ids), (weights)): a landmark, or a level between landmarks."""
+        ids, w = anchor
+        return Plane(sec.edges[sel], (np.asarray(ids, np.int64), np.asarray(w, np.float64)), normal=Z_AXIS @ self.rot)
 
     def level(self, zz: float, mask: np.ndarray) -> tuple[Section, np.ndarray]:
         """Horizontal torso section at height ``zz`` (aligned frame), the loop most on ``mask``."""
@@ -229,8 +237,10 @@ class Body:
         cut_mesh = self.ms.parts.get(mesh) or self.ms.full
         sec = self.ms.section(v, n, pf, cut_mesh)
         sel = sec.pick_by_label(mask)
+        axis = X_AXIS @ self.rot
+        anchor = (np.array([front]), np.array([1.0]))
         if max_half_width is None and depth_margin is None:
-            return self.girth(key, sec, sel, n)
+            return self.girth(key, sec, sel, n, Plane(sec.edges[sel], anchor, toward=int(back), axis=axis))
         # the loop in order, its points as combinations of the section's (coefficient rows)
         idx = loop_order(sec, sel, cut_mesh)
         p, c = sec.points(v, idx), np.eye(len(idx))
@@ -243,14 +253,25 @@ class Body:
             w = max_half_width * depth
             p, c = cut_polygon(p, c, X_AXIS, w)
             p, c = cut_polygon(p, c, -X_AXIS, w)
+        keep = slice(None)
         if depth_margin is not None:
             # a chest rising above the plane in front of the notch carries the loop onto the
             # chest (a held-out ANSUR man's neck measured 349 mm long): the tape stays on the neck.
             # Here the points are dropped: a cut would add the loop's crossings on the chest,
             # far out to the sides (the template with its upper chest 6 cm forward: 386 mm, not 335)
             lo, hi = min(pf[1], pb[1]) - depth_margin * depth, max(pf[1], pb[1]) + depth_margin * depth
-            c = c[(p[:, 1] >= lo) & (p[:, 1] <= hi)]
-        return Gauge(key, "hull", sec.combined_rows(idx, c), normal=n @ self.rot)
+            keep = (p[:, 1] >= lo) & (p[:, 1] <= hi)
+            c = c[keep]
+        cut = None
+        rows = np.flatnonzero((c != 0).sum(axis=1) == 2)
+        if max_half_width is not None and len(rows):
+            # the cut points (two crossings each), for refinement to cut the loop anew
+            ij = np.array([np.flatnonzero(c[r]) for r in rows], dtype=np.int64)
+            side = np.sign(p[keep][rows, 0])
+            y_in = np.array([0.0, 1.0, 0.0]) @ self.rot
+            cut = (rows, ij[:, 0], ij[:, 1], side, max_half_width, y_in, float(pf[0]))
+        plane = Plane(sec.edges[idx], anchor, toward=int(back), axis=axis, combine=c, cut=cut)
+        return Gauge(key, "hull", sec.combined_rows(idx, c), normal=n @ self.rot, plane=plane)
 
     def limb_planes(self, a, b, ts, mesh) -> list[tuple[Section, np.ndarray, np.ndarray]]:
         """Sections perpendicular to the axis a->b at the fractions ``ts``: (section, loop nearest the axis, axis) each."""
@@ -307,6 +328,19 @@ class Body:
     @cached_property
     def waist(self) -> tuple[Section, np.ndarray]:
         return self.level(self.z[self.V["omphalion"]], self.ms.mask["torso"])
+
+    # the landmarks whose height is each section's level: (vertex ids, weights)
+    @property
+    def chest_anchor(self) -> tuple:
+        return (self.V["nipple.L"], self.V["nipple.R"]), (0.5, 0.5)
+
+    @property
+    def waist_anchor(self) -> tuple:
+        return (self.V["omphalion"],), (1.0,)
+
+    @property
+    def hip_anchor(self) -> tuple:
+        return (self.buttock,), (1.0,)
 
     @cached_property
     def hip(self) -> tuple[Section, np.ndarray]:
@@ -400,17 +434,17 @@ def neck_base_girth(b: Body) -> Gauge:
 
 def chest_girth(b: Body) -> Gauge:
     """Horizontal at nipple level."""
-    return b.girth("chest_girth", *b.chest, Z_AXIS)
+    return b.girth("chest_girth", *b.chest, Z_AXIS, b.level_plane(*b.chest, b.chest_anchor))
 
 
 def waist_girth(b: Body) -> Gauge:
     """Horizontal at omphalion level."""
-    return b.girth("waist_girth", *b.waist, Z_AXIS)
+    return b.girth("waist_girth", *b.waist, Z_AXIS, b.level_plane(*b.waist, b.waist_anchor))
 
 
 def hip_girth(b: Body) -> Gauge:
     """Horizontal at the level of the most posterior buttock point."""
-    return b.girth("hip_girth", *b.hip, Z_AXIS)
+    return b.girth("hip_girth", *b.hip, Z_AXIS, b.level_plane(*b.hip, b.hip_anchor))
 
 
 def thigh_girth(b: Body) -> Gauge:
@@ -418,9 +452,12 @@ def thigh_girth(b: Body) -> Gauge:
     z = b.z
     thigh_z = z[b.floor] + THIGH_LEVEL * (z[b.crotch] - z[b.floor])
 
+    anchor = (b.floor, b.crotch), (1.0 - THIGH_LEVEL, THIGH_LEVEL)
+
     def one(s):
         sec = b.ms.section(b.v, Z_AXIS, np.array([0.0, 0.0, thigh_z]), b.ms.parts[f"leg.{s}"])
-        return b.girth("thigh_girth", sec, sec.pick_by_label(b.ms.mask[f"leg.{s}"]), Z_AXIS)
+        sel = sec.pick_by_label(b.ms.mask[f"leg.{s}"])
+        return b.girth("thigh_girth", sec, sel, Z_AXIS, b.level_plane(sec, sel, anchor))
 
     return both_sides("thigh_girth", one("L"), one("R"))
 
@@ -471,13 +508,13 @@ def shoulder_breadth(b: Body) -> Gauge:
 def chest_breadth(b: Body) -> Gauge:
     """Width of the chest-girth section."""
     sec, sel = b.chest
-    return Gauge("chest_breadth", "breadth", sec.rows(sel), axis=b.x_in)
+    return Gauge("chest_breadth", "breadth", sec.rows(sel), axis=b.x_in, plane=b.level_plane(sec, sel, b.chest_anchor))
 
 
 def waist_breadth(b: Body) -> Gauge:
     """Width of the waist-girth section."""
     sec, sel = b.waist
-    return Gauge("waist_breadth", "breadth", sec.rows(sel), axis=b.x_in)
+    return Gauge("waist_breadth", "breadth", sec.rows(sel), axis=b.x_in, plane=b.level_plane(sec, sel, b.waist_anchor))
 
 
 def hip_breadth(b: Body) -> Gauge:
@@ -490,12 +527,16 @@ def hip_breadth(b: Body) -> Gauge:
     stature_m = z[b.top] - z[b.floor]
     low = z[b.crotch] + 0.01 * stature_m
     best = None
-    for sec, sel in b.levels(np.linspace(low, max(z[b.buttock], low), N_SWEEP + 2), b.ms.mask["torso"]):
+    for i, (sec, sel) in enumerate(b.levels(np.linspace(low, max(z[b.buttock], low), N_SWEEP + 2), b.ms.mask["torso"])):
         px = sec.points(b.v, sel)[:, 0]
         width = px.max() - px.min()
         if best is None or width > best[0]:
-            best = (width, sec, sel)
-    return Gauge("hip_breadth", "breadth", best[1].rows(best[2]), axis=b.x_in)
+            best = (width, sec, sel, i)
+    _, sec, sel, i = best
+    # the level as vertex heights: low = crotch + 0.01 (top - floor), up a share f towards the buttock
+    f = i / (N_SWEEP + 1) if z[b.buttock] > low else 0.0
+    anchor = (b.crotch, b.top, b.floor, b.buttock), ((1 - f), 0.01 * (1 - f), -0.01 * (1 - f), f)
+    return Gauge("hip_breadth", "breadth", sec.rows(sel), axis=b.x_in, plane=b.level_plane(sec, sel, anchor))
 
 
 DEFINITIONS = {k: globals()[k] for k in KEYS}

@@ -48,6 +48,41 @@ def vertex_rows(ids) -> sparse.csr_matrix:
 
 
 @dataclass(frozen=True, eq=False)
+class Plane:
+    """The plane a section gauge was cut by, so that refinement can let its points follow it.
+
+    A girth or breadth taken on a plane section is fixed as points on the crossed
+    template edges; when a body moves, the re-located tape is cut by the plane
+    through the moved landmarks.  :mod:`.refine` slides each point along its edge
+    onto that plane (:func:`slide_value_grad`).
+
+    edges:   (k, 2) int, the crossed template edges (vertex ids); crossing i is
+             ``(1 - t_i) x[a_i] + t_i x[b_i]``.
+    anchor:  ((j,) int, (j,) float): a point on the plane as a combination of vertices
+             (a landmark, or a level between landmarks: 0.5 / 0.5 for the nipples).
+    normal:  (3,) unit normal of a plane that keeps its direction (horizontal: Z), or None.
+    toward:  vertex id of a second landmark on a tilted plane (None: horizontal).
+    axis:    (3,) a direction a tilted plane contains besides toward - anchor (the
+             left-right axis), in the frame of the located body; None for horizontal.
+    combine: (m, k) the gauge's points as combinations of the k crossings (a loop cut at
+             lines), or None: the points are the crossings.
+    cut:     the lines a tilted loop was cut at, or None: ((r,) rows of ``combine`` that are
+             cut points, (r,) and (r,) the crossings i, j of each one's side, (r,) the line's
+             side +-1, half width h, (3,) depth axis d, offset o of the anchor from the
+             midline along ``axis``): the lines are ``side * (axis . (p - anchor) + o) =
+             h * |d . (toward - anchor)|``, as the loop is cut anew.
+    """
+
+    edges: np.ndarray
+    anchor: tuple
+    normal: np.ndarray | None = None
+    toward: int | None = None
+    axis: np.ndarray | None = None
+    combine: np.ndarray | None = None
+    cut: tuple | None = None
+
+
+@dataclass(frozen=True, eq=False)
 class Gauge:
     """Fixed geometric definition of one measurement on one body.
 
@@ -59,6 +94,8 @@ class Gauge:
     normal: (3,) unit plane normal (hull), in the frame of the located body.
     axis:   (3,) unit direction (breadth), same frame.
     parts:  sub-gauges (left, right): the value is their mean; ``P`` is then empty.
+    plane:  the :class:`Plane` of a section gauge (hull, breadth), or None; ``P`` and
+            the value do not depend on it.
     """
 
     key: str
@@ -67,6 +104,7 @@ class Gauge:
     normal: np.ndarray | None = None
     axis: np.ndarray | None = None
     parts: tuple = field(default=())
+    plane: Plane | None = None
 
     @property
     def closed(self) -> bool:
@@ -189,10 +227,105 @@ def hull_value_grad_2d(q: np.ndarray, h: np.ndarray, basis: np.ndarray) -> tuple
     qh = q[h]
     to_next = qh - np.roll(qh, -1, axis=0)
     lengths = np.sqrt(np.einsum("ij,ij->i", to_next, to_next))
-    u_next = to_next / lengths[:, None]
+    # (two hull vertices can coincide: sliding points clamped to the end both their edges share)
+    u_next = to_next / np.where(lengths > 0.0, lengths, 1.0)[:, None]
     # unit vectors from both neighbours
     G[h] = (u_next - np.roll(u_next, 1, axis=0)) @ basis
     return float(lengths.sum()) * 1000.0, G
+
+
+def slide_rows(plane: Plane) -> sparse.csr_matrix:
+    """(2k + j (+ 1), 13380) CSR: the crossed edges' first ends, their second ends, the anchor's
+    j vertices (and ``toward``): the points :func:`slide_value_grad` takes."""
+    ids = [plane.edges[:, 0], plane.edges[:, 1], np.asarray(plane.anchor[0])]
+    if plane.toward is not None:
+        ids.append([plane.toward])
+    return vertex_rows(np.concatenate(ids))
+
+
+def slide_value_grad(
+    p: np.ndarray, plane: Plane, kind: str, basis=None, axis=None, hull=None
+) -> tuple[float, np.ndarray, np.ndarray | None]:
+    """(value mm, gradient (n, 3), hull order) of a section gauge whose points slide along their edges.
+
+    p: (n, 3) metres, the points of :func:`slide_rows`.  Each crossing is the point of its
+    edge on the plane through the anchor (normal ``plane.normal``, or containing
+    ``plane.axis`` and toward - anchor), clamped to the edge; the gauge's points are the
+    crossings (or ``plane.combine`` of them).  kind "hull": the perimeter in the plane of
+    the (2, 3) ``basis``, ``hull`` a previous hull order to try (:func:`hull_order`);
+    "breadth": the extent along ``axis``.  Where no edge has left the plane's reach, the
+    value is that of the section cut anew through the moved anchor.
+    """
+    k = len(plane.edges)
+    ids, w = plane.anchor
+    j = len(ids)
+    xa, xb = p[:k], p[k : 2 * k]
+    pa = np.asarray(w) @ p[2 * k : 2 * k + j]
+    e = xb - xa
+    if plane.toward is None:
+        n, nu = plane.normal, None
+    else:
+        u = np.cross(plane.axis, p[2 * k + j] - pa)
+        nu = float(np.linalg.norm(u))
+        n = u / nu
+    g = e @ n
+    g = np.where(np.abs(g) > 1e-12, g, 1e-12)  # an edge turned parallel to the plane keeps its point at an end
+    t_raw = ((pa - xa) @ n) / g
+    inside = (t_raw > 0.0) & (t_raw < 1.0)
+    t = np.clip(t_raw, 0.0, 1.0)
+    c = xa + t[:, None] * e
+    q = c if plane.combine is None else plane.combine @ c
+    if plane.cut is not None:
+        # the cut points where the loop crosses its lines now: c_i + s (c_j - c_i) on each line
+        rows, ci, cj, side, half, dax, shift = plane.cut
+        depth_sign = np.sign(dax @ (p[2 * k + j] - pa))
+        width = half * depth_sign * (dax @ (p[2 * k + j] - pa))
+        Li, Lj = side * ((c[ci] - pa) @ plane.axis + shift), side * ((c[cj] - pa) @ plane.axis + shift)
+        D = np.where(np.abs(Lj - Li) > 1e-12, Lj - Li, 1e-12)
+        s_cut = (width - Li) / D
+        q = q.copy()
+        q[rows] = c[ci] + s_cut[:, None] * (c[cj] - c[ci])
+    if kind == "hull":
+        q2 = q @ basis.T
+        hull = hull_order(q2, hull)
+        val, Gq = hull_value_grad_2d(q2, hull, basis)
+    else:
+        s = q @ axis
+        hi, lo = int(np.argmax(s)), int(np.argmin(s))
+        Gq = np.zeros_like(q)
+        Gq[hi] += axis
+        Gq[lo] -= axis
+        val = float(s[hi] - s[lo]) * 1000.0
+    if plane.cut is None:
+        Gc = Gq if plane.combine is None else plane.combine.T @ Gq
+    else:
+        static = np.ones(len(q), dtype=bool)
+        static[rows] = False
+        Gc = plane.combine[static].T @ Gq[static]
+        gam = Gq[rows]
+        beta = np.einsum("ij,ij->i", gam, c[cj] - c[ci]) / D  # d value / d s, over D
+        # s = (width - L_i) / (L_j - L_i): through the crossings' positions and the width
+        np.add.at(Gc, ci, (1.0 - s_cut)[:, None] * gam - ((1.0 - s_cut) * beta * side)[:, None] * plane.axis)
+        np.add.at(Gc, cj, s_cut[:, None] * gam - (s_cut * beta * side)[:, None] * plane.axis)
+        g_width = beta.sum() * half * depth_sign * dax  # d value / d (toward - anchor) through the width
+        g_lines = (beta * side).sum() * plane.axis  # d value / d anchor through the lines' offset
+    # d value / d t_i over g_i (an edge's point moves by e_i per unit t_i; t_i = n.(pa - a_i) / g_i)
+    sg = np.where(inside, np.einsum("ij,ij->i", Gc, e) / g, 0.0)
+    G = np.zeros_like(p)
+    G[:k] = (1.0 - t)[:, None] * Gc + ((t - 1.0) * sg)[:, None] * n
+    G[k : 2 * k] = t[:, None] * Gc - (t * sg)[:, None] * n
+    g_anchor = sg.sum() * n
+    if plane.toward is not None:
+        # through the normal: n = u / |u|, u = axis x (toward - anchor)
+        g_n = sg @ (pa - c)
+        g_w = np.cross((g_n - n * (n @ g_n)) / nu, plane.axis)
+        if plane.cut is not None:
+            g_w = g_w + g_width
+            g_anchor = g_anchor + g_lines
+        G[2 * k + j] = g_w
+        g_anchor = g_anchor - g_w
+    G[2 * k : 2 * k + j] = np.asarray(w)[:, None] * g_anchor
+    return val, G, hull
 
 
 def leaf_value_grad(leaf: Gauge, p: np.ndarray) -> tuple[float, np.ndarray]:

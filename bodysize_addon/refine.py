@@ -55,6 +55,8 @@ from .gauges import (
     leaf_value_grad,
     leaves,
     polyline_value_grad,
+    slide_rows,
+    slide_value_grad,
     vertex_rows,
 )
 from .geometry import back_tape, plane_basis
@@ -75,6 +77,9 @@ TOL_MM = 1.0  # a round is enough once every re-located tape agrees with the fix
 # along a kink, ~0.001 mm apiece
 FTOL = 1e-4
 TR_SOLVER = "exact"
+# a section tape's points slide along their edges onto the plane through its moved landmarks, as
+# the re-located tape is cut (False: they stay fixed on the edges, the paper's fixed gauges)
+SLIDING_TAPES = True
 GAUSS_NEWTON_START = True  # a round's least squares starts from one Gauss-Newton step when it lowers the cost
 KNOT_GAP_MM = 20.0  # height landmarks closer than this share one stretch knot
 FLOOR_BAND_MM = 15.0  # vertices this close to the floor (crown) may become the lowest (highest) one
@@ -229,7 +234,9 @@ class _Term:
     kind: a :data:`measure.KINDS` kind, or "height" with ``n_top`` landmark rows
     (``top`` = "max" / "min" over them, e.g. every vertex near the crown for
     stature) followed by floor rows (min), or "hinge" (one residual per
-    candidate row: how far it passes row 0 along ``axis``, plus ``margin``).
+    candidate row: how far it passes row 0 along ``axis``, plus ``margin``), or
+    "slide" (a hull or breadth, ``of``, whose points slide onto its ``plane``:
+    :func:`.gauges.slide_value_grad`).
     """
 
     def __init__(self, row, factor, kind, P, normal=None, axis=None, n_top=1, top="max", margin=0.0):
@@ -249,6 +256,9 @@ class _Term:
             return hull_value_grad_2d(q, self.hull, self.basis)
         if self.kind == "backline":
             return _backline_value_grad(p, self.basis)
+        if self.kind == "slide":
+            val, G, self.hull = slide_value_grad(p, self.plane, self.of, self.basis, self.axis, self.hull)
+            return val, G
         return leaf_value_grad(self, p)
 
 
@@ -350,6 +360,15 @@ def _terms(keys, gauges, x):
                     tm.basis = basis
                     terms.append(tm)
                     continue
+            if SLIDING_TAPES and leaf.plane is not None and leaf.kind in ("hull", "breadth"):
+                # the tape follows its level: with its points fixed on the edges, a landmark that
+                # refinement raises against the skin around it (waist height lifts the omphalion)
+                # left the re-located tape 1-9 mm from the fixed one, and a further round followed
+                tm = _Term(i, f, "slide", slide_rows(leaf.plane), axis=leaf.axis)
+                tm.plane, tm.of = leaf.plane, leaf.kind
+                tm.basis = plane_basis(leaf.normal) if leaf.kind == "hull" else None
+                terms.append(tm)
+                continue
             if leaf.kind != "height":
                 terms.append(_Term(i, f, leaf.kind, leaf.P, leaf.normal, leaf.axis))
                 continue

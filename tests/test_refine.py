@@ -196,3 +196,45 @@ def test_a_gauss_newton_start_saves_evaluations_and_reaches_the_same_values(bodi
     assert np.mean([abs(gn[k] - plain[k]) for k in KEYS]) < 0.5
     # the step itself evaluates the tapes twice a round (at the start and at the trial)
     assert gn_nfev + 2 * gn_rounds < plain_nfev, (gn_nfev, gn_rounds, plain_nfev)
+
+
+@pytest.mark.parametrize(
+    "key, landmark",
+    [
+        ("waist_girth", "omphalion"),
+        ("chest_breadth", "nipple.L"),
+        ("head_girth", "forehead"),
+        ("neck_base_girth", "cervicale"),  # tilted and cut at its two side lines
+    ],
+)
+def test_a_sliding_tape_follows_its_moved_landmark(bodies, key, landmark):
+    """A section tape's points slid onto the plane through the moved landmarks measure what the
+    tape located anew measures, where the fixed points do not; their gradient is exact."""
+    from bodysize_addon.gauges import slide_rows, slide_value_grad
+    from bodysize_addon.geometry import plane_basis
+    from bodysize_addon.landmarks import load_landmarks
+
+    x0 = bodies[0]
+    gauge = locate(x0)[key]
+    plane = gauge.plane
+    rows = slide_rows(plane)
+    basis = plane_basis(gauge.normal) if gauge.kind == "hull" else None
+
+    def slid(x):
+        return slide_value_grad(rows @ x, plane, gauge.kind, basis, gauge.axis)
+
+    assert slid(x0)[0] == pytest.approx(gauge.evaluate(x0), abs=1e-9)
+    # the landmark raised 1 mm against the skin around it (a smooth bump, 5 cm wide)
+    c = x0[load_landmarks().vertices[landmark]]
+    x1 = x0.copy()
+    x1[:, 2] += 0.001 * np.exp(-np.sum((x0 - c) ** 2, axis=1) / (2 * 0.05**2))
+    anew = locate(x1)[key].evaluate(x1)
+    assert abs(gauge.evaluate(x1) - anew) > 0.1  # the fixed points are off
+    assert abs(slid(x1)[0] - anew) < 0.05
+    _, G, _ = slid(x0)
+    grad = rows.T @ G
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        dx = 1e-7 * rng.standard_normal(x0.shape)
+        fd = (slid(x0 + dx)[0] - slid(x0 - dx)[0]) / 2
+        assert fd == pytest.approx(1000.0 * float(np.sum(grad * dx)), rel=1e-4)
