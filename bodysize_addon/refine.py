@@ -6,8 +6,9 @@ Energy over vertex displacements ``d`` ((13380, 3), millimetres)::
 
 ``g_k`` are the measurement gauges of :mod:`.measure`, located once on the
 initial body ``x0`` and then kept fixed (fixed barycentric points on template
-edges), so every ``g_k`` is piecewise smooth with the analytic gradients of
-:mod:`.gauges`.  Two smoothness terms are available:
+edges; a section tape's points slide along their edges onto the plane through
+its moved landmarks, ``SLIDING_TAPES``), so every ``g_k`` is piecewise smooth
+with the analytic gradients of :mod:`.gauges`.  Two smoothness terms are available:
 
 * ``energy="paper"``: ``gamma * sum_edges |d_i - d_j|^2`` (gamma = 0.01), the
   paper's energy;
