@@ -729,7 +729,18 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
         problem = _RoundProblem(terms, n_t, n_hinge, x0, raw, T, t, sw, band, mass)
 
         t0 = time.perf_counter()
-        sol = _least_squares(problem, z0 if mass is None else problem.mass_start(z0))
+        if mass is None:
+            start = z0
+        elif GAUSS_NEWTON_START:
+            # the Gauss-Newton step moves the mass and the tapes together.  Moved onto the mass band
+            # first (mass_start: an inflation, every tape off), its step often raised the cost, and the
+            # weight term cost 9.5 / 7.4 evaluations a body against 6.3 / 3.4 without it (30 held-out
+            # people per sex given stature + weight; from z0: 6.3 / 3.8)
+            problem.linearize_mass(z0)
+            start = z0
+        else:
+            start = problem.mass_start(z0)
+        sol = _least_squares(problem, start)
         stats["nfev"] += sol.nfev
         for _ in range(0 if mass is None else MASS_MODEL_UPDATES):
             # the model was made at the start: re-make it at the solution until it agrees there

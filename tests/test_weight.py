@@ -224,3 +224,26 @@ def test_refinement_weighs_the_body_exactly_with_few_exact_masses(template):
     after = measure(out)
     assert max(abs(after[k] - v) for k, v in held.items()) < 1.5
     assert info["mass_evals"] <= 3 * info["rounds"] + 1 and info["mass_evals"] < info["nfev"]
+
+
+def test_a_gauss_newton_start_moves_mass_and_tapes_together(template, monkeypatch):
+    """With a weight target, the Gauss-Newton start is taken from the start body with the mass
+    model made there (not after an inflation onto the mass): the same body in fewer least-squares
+    evaluations than the plain trust region (8 kg onto the template, stature, chest, waist held)."""
+    import bodysize_addon.refine as refine_module
+    from bodysize_addon.measure import measure
+
+    x = template.vertices
+    rho = density("male")
+    held = {k: v for k, v in measure(x).items() if k in ("stature", "chest_girth", "waist_girth")}
+    targets = {**held, "weight": rho * body_volume(x) + 8.0}
+    runs = {}
+    for on in (False, True):
+        monkeypatch.setattr(refine_module, "GAUSS_NEWTON_START", on)
+        info = {}
+        out = refine_module.refine(x, targets, density=rho, info=info)
+        runs[on] = (rho * body_volume(out), measure(out), info["nfev"])
+    (plain_kg, plain_m, plain_nfev), (kg, m, nfev) = runs[False], runs[True]
+    assert kg == pytest.approx(plain_kg, abs=0.01)
+    assert max(abs(m[k] - plain_m[k]) for k in held) < 0.01
+    assert nfev < plain_nfev, (nfev, plain_nfev)
