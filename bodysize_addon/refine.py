@@ -615,7 +615,7 @@ def _gauss_newton_start(problem: _RoundProblem, start: np.ndarray) -> np.ndarray
     # From z = 0 (a round's start body) least squares' trust region starts at radius 1 in its
     # scaled units and grows over several evaluations to the step a body needs; the Gauss-Newton
     # step (the residuals include z itself, so the Jacobian has full rank) lands near the solution
-    # at once (docs/refinement.md, "A Gauss-Newton start")
+    # at once (docs/refinement.md, "Sliding tapes and a Gauss-Newton start")
     try:
         r = problem.fun(start)
         trial = start + np.linalg.lstsq(problem.jac(start), -r, rcond=None)[0]
