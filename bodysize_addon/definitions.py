@@ -263,8 +263,8 @@ class Body:
             keep = (p[:, 1] >= lo) & (p[:, 1] <= hi)
             c = c[keep]
         cut = None
-        rows = np.flatnonzero((c != 0).sum(axis=1) == 2)
-        if max_half_width is not None and len(rows):
+        rows = np.flatnonzero((c != 0).sum(axis=1) == 2) if max_half_width is not None else []
+        if len(rows):
             # the cut points (two crossings each), for refinement to cut the loop anew
             ij = np.array([np.flatnonzero(c[r]) for r in rows], dtype=np.int64)
             side = np.sign(p[keep][rows, 0])

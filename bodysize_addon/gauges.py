@@ -265,7 +265,8 @@ def slide_value_grad(
     if plane.toward is None:
         n, nu = plane.normal, None
     else:
-        u = np.cross(plane.axis, p[2 * k + j] - pa)
+        span = p[2 * k + j] - pa  # toward - anchor
+        u = np.cross(plane.axis, span)
         nu = float(np.linalg.norm(u))
         n = u / nu
     g = e @ n
@@ -278,8 +279,9 @@ def slide_value_grad(
     if plane.cut is not None:
         # the cut points where the loop crosses its lines now: c_i + s (c_j - c_i) on each line
         rows, ci, cj, side, half, dax, shift = plane.cut
-        depth_sign = np.sign(dax @ (p[2 * k + j] - pa))
-        width = half * depth_sign * (dax @ (p[2 * k + j] - pa))
+        depth = dax @ span
+        depth_sign = np.sign(depth)
+        width = half * depth_sign * depth
         Li, Lj = side * ((c[ci] - pa) @ plane.axis + shift), side * ((c[cj] - pa) @ plane.axis + shift)
         D = np.where(np.abs(Lj - Li) > 1e-12, Lj - Li, 1e-12)
         s_cut = (width - Li) / D
