@@ -28,6 +28,7 @@ from .geometry import (
     cut_polygon,
     hull_perimeter,
     loop_order,
+    plane_sections,
     section,
     sections,
 )
@@ -42,6 +43,13 @@ CALF_SWEEP = (0.20, 0.60)  # knee -> ankle, maximum (below the knee bulge)
 ANKLE_SWEEP = (0.60, 0.90)  # knee -> ankle, minimum above the malleoli
 THIGH_LEVEL = 0.97  # thigh girth level as a fraction of crotch height (just below the gluteal fold)
 N_SWEEP = 5  # + one parabolic refinement: within 0.5 mm of a 25-level sweep on the test bodies
+# the swept girths: key -> (joint a, joint b, range along a->b, body part, np.argmax / np.argmin)
+LIMB_SWEEPS = {
+    "calf_girth": ("knee", "ankle", CALF_SWEEP, "shank", np.argmax),
+    "ankle_girth": ("knee", "ankle", ANKLE_SWEEP, "shank", np.argmin),
+    "upper_arm_girth": ("shoulder", "elbow", UPPER_ARM_SWEEP, "upperarm", np.argmax),
+    "forearm_girth": ("elbow", "wrist", FOREARM_SWEEP, "forearm", np.argmax),
+}
 # the neck loop farther from the midline than this times the neck depth (cervicale to
 # suprasternale, front-back) is trapezius, not neck: the loop is cut there.  0.70 with the cut
 # reads the fitted ANSUR II people's necks as 0.75 with the dropped points did (mean -0.4 mm men,
@@ -273,43 +281,66 @@ class Body:
         plane = Plane(sec.edges[idx], anchor, toward=int(back), axis=axis, combine=c, cut=cut)
         return Gauge(key, "hull", sec.combined_rows(idx, c), normal=n @ self.rot, plane=plane)
 
-    def limb_planes(self, a, b, ts, mesh) -> list[tuple[Section, np.ndarray, np.ndarray]]:
-        """Sections perpendicular to the axis a->b at the fractions ``ts``: (section, loop nearest the axis, axis) each."""
+    def limb_planes(self, limbs) -> list[list[tuple[Section, np.ndarray, np.ndarray]]]:
+        """Sections perpendicular to limb axes, all cut in one pass (:func:`.geometry.plane_sections`).
+
+        limbs: (a (3,), b (3,), fractions ts along a->b, mesh) each.  Returns per limb one
+        (section, loop nearest the axis, unit axis) for each fraction."""
         v = self.v
-        axis = (b - a) / np.linalg.norm(b - a)
-        centres = [a + t * (b - a) for t in ts]
-        secs = sections(v, axis, np.array([float(c @ axis) for c in centres]), mesh)
-        return [(sec, sec.pick_nearest(v, c), axis) for sec, c in zip(secs, centres)]
+        groups, frames = [], []
+        for a, b, ts, mesh in limbs:
+            axis = (b - a) / np.linalg.norm(b - a)
+            centres = [a + t * (b - a) for t in ts]
+            groups.append((axis, np.array([float(c @ axis) for c in centres]), mesh))
+            frames.append((axis, centres))
+        return [
+            [(sec, sec.pick_nearest(v, c), axis) for sec, c in zip(secs, centres)]
+            for secs, (axis, centres) in zip(plane_sections(v, groups), frames)
+        ]
 
-    def limb_sweep(self, a, b, lo_hi, mesh, best=np.argmax):
-        """Maximum or minimum girth perpendicular to a->b over the fractions ``lo_hi``."""
+    @cached_property
+    def limb_sweeps(self) -> dict:
+        """{(key, side): (section, loop, unit axis)}: the extreme girth of each :data:`LIMB_SWEEPS` limb.
+
+        Per limb the girth perpendicular to its axis at ``N_SWEEP`` fractions of the range, then at
+        the top of the parabola through the best level and its neighbours when that is better
+        still.  Both passes cut every limb together (per-call overhead was most of a section's
+        cost, and these are 24 of a body's 26 sections)."""
         v = self.v
-        ts = np.linspace(*lo_hi, N_SWEEP)
 
-        def girths(planes):
-            return [hull_perimeter(sec.points(v, sel), axis) for sec, sel, axis in planes]
+        def girth(plane):
+            sec, sel, axis = plane
+            return hull_perimeter(sec.points(v, sel), axis)
 
-        secs = self.limb_planes(a, b, ts, mesh)
-        vals = girths(secs)
-        i = int(best(vals))
-        if 0 < i < len(ts) - 1:
-            # parabola through the best level and its neighbours
-            f0, f1, f2 = vals[i - 1], vals[i], vals[i + 1]
-            den = f0 - 2 * f1 + f2
-            if den != 0:
-                tt = ts[i] + 0.5 * (f0 - f2) / den * (ts[1] - ts[0])
-                s = self.limb_planes(a, b, [tt], mesh)
-                if best([vals[i], girths(s)[0]]) == 1:
-                    return s[0]
-        return secs[i]
+        limbs, specs = [], []
+        for key, (ja, jb, lo_hi, part, best) in LIMB_SWEEPS.items():
+            ts = np.linspace(*lo_hi, N_SWEEP)
+            for s in SIDES:
+                limbs.append((self.J[f"{ja}.{s}"], self.J[f"{jb}.{s}"], ts, self.ms.parts[f"{part}.{s}"]))
+                specs.append((key, s, ts, best))
+        out, again, tops = {}, [], []
+        for (key, s, ts, best), (a, b, _, mesh), planes in zip(specs, limbs, self.limb_planes(limbs)):
+            vals = [girth(pl) for pl in planes]
+            i = int(best(vals))
+            out[key, s] = planes[i]
+            if 0 < i < len(ts) - 1:
+                # parabola through the best level and its neighbours
+                f0, f1, f2 = vals[i - 1], vals[i], vals[i + 1]
+                den = f0 - 2 * f1 + f2
+                if den != 0:
+                    tt = ts[i] + 0.5 * (f0 - f2) / den * (ts[1] - ts[0])
+                    again.append((a, b, [tt], mesh))
+                    tops.append((key, s, vals[i], best))
+        for (key, s, val, best), planes in zip(tops, self.limb_planes(again) if again else []):
+            if best([val, girth(planes[0])]) == 1:
+                out[key, s] = planes[0]
+        return out
 
-    def limb_girth(self, key, a, b, lo_hi, part, best) -> Gauge:
-        """Mean over both sides of the swept extreme girth between joints ``a`` and ``b``."""
+    def limb_girth(self, key) -> Gauge:
+        """Mean over both sides of the swept extreme girth ``key`` (:attr:`limb_sweeps`)."""
 
         def one(s):
-            sec, sel, axis = self.limb_sweep(
-                self.J[f"{a}.{s}"], self.J[f"{b}.{s}"], lo_hi, self.ms.parts[f"{part}.{s}"], best
-            )
+            sec, sel, axis = self.limb_sweeps[key, s]
             return self.girth(key, sec, sel, axis)
 
         return both_sides(key, one("L"), one("R"))
@@ -464,22 +495,22 @@ def thigh_girth(b: Body) -> Gauge:
 
 def calf_girth(b: Body) -> Gauge:
     """Maximum perpendicular to the shank below the knee bulge."""
-    return b.limb_girth("calf_girth", "knee", "ankle", CALF_SWEEP, "shank", np.argmax)
+    return b.limb_girth("calf_girth")
 
 
 def ankle_girth(b: Body) -> Gauge:
     """Minimum perpendicular to the shank above the malleoli."""
-    return b.limb_girth("ankle_girth", "knee", "ankle", ANKLE_SWEEP, "shank", np.argmin)
+    return b.limb_girth("ankle_girth")
 
 
 def upper_arm_girth(b: Body) -> Gauge:
     """Maximum perpendicular to the upper arm (biceps)."""
-    return b.limb_girth("upper_arm_girth", "shoulder", "elbow", UPPER_ARM_SWEEP, "upperarm", np.argmax)
+    return b.limb_girth("upper_arm_girth")
 
 
 def forearm_girth(b: Body) -> Gauge:
     """Maximum perpendicular to the forearm."""
-    return b.limb_girth("forearm_girth", "elbow", "wrist", FOREARM_SWEEP, "forearm", np.argmax)
+    return b.limb_girth("forearm_girth")
 
 
 def wrist_girth(b: Body) -> Gauge:

@@ -262,24 +262,41 @@ def sections(v: np.ndarray, normal: np.ndarray, offsets: np.ndarray, mesh: Mesh)
 
     The same as one :func:`section` per plane, at about the cost of one or two: a sweep
     along a limb cuts five parallel planes, and per plane nearly all the time went to
-    numpy's and scipy's per-call overhead on ~100 crossings.  Crossing edges are
-    numbered level by level (level * edges + edge), so one ``unique`` and one
-    connected-components search serve every plane; no loop spans two planes.
+    numpy's and scipy's per-call overhead on ~100 crossings.
     """
-    vv = v if mesh.verts is None else v[mesh.verts]
-    nx, ny, nz = (float(c) for c in normal)
-    offsets = np.asarray(offsets, dtype=np.float64)
-    n_levels, n_edges = len(offsets), len(mesh.edges)
-    # per column, not BLAS: a threaded BLAS makes this tiny product 100x slower on a busy machine
-    d = (vv[:, 0] * nx + vv[:, 1] * ny + vv[:, 2] * nz)[None, :] - offsets[:, None]  # (L, n)
-    corner = np.ascontiguousarray((d > 0)[:, mesh.local_quads])  # (L, q, 4)
-    # the four corner flags of a quad read as one 32-bit word: some but not all above the plane
-    word = corner.view(np.uint32)[..., 0]
-    level, quad = np.nonzero((word != 0) & (word != 0x01010101))
-    corner = corner[level, quad]
-    # quad side k joins corners k and k+1; the plane crosses it where their signs differ
-    cross = corner != np.roll(corner, -1, axis=1)
-    qe = mesh.quad_edges[quad] + (level * n_edges)[:, None]
+    return plane_sections(v, [(normal, offsets, mesh)])[0]
+
+
+def plane_sections(v: np.ndarray, groups: list) -> list[list[Section]]:
+    """:func:`sections` of several groups ``(normal (3,), offsets (L,) metres, mesh)`` in one pass.
+
+    Returns one list of sections per group, each the same (crossings, points, loops and
+    their labels) as that group's :func:`sections`.  The eight limb sweeps of a body (four
+    girths, two sides, each along its own axis on its own part) are cut together: one
+    ``unique`` and one connected-components search serve all of them.  Crossing edges are
+    numbered level by level over all groups (level * edges + edge), so no loop spans two
+    planes, and the crossings come out group by group, level by level.
+    """
+    n_edges = max(len(mesh.edges) for _, _, mesh in groups)
+    per_group, qes, crosses = [], [], []
+    base = 0  # the group's first level among all groups' levels
+    for normal, offsets, mesh in groups:
+        vv = v if mesh.verts is None else v[mesh.verts]
+        nx, ny, nz = (float(c) for c in normal)
+        offsets = np.asarray(offsets, dtype=np.float64)
+        # per column, not BLAS: a threaded BLAS makes this tiny product 100x slower on a busy machine
+        d = (vv[:, 0] * nx + vv[:, 1] * ny + vv[:, 2] * nz)[None, :] - offsets[:, None]  # (L, n)
+        corner = np.ascontiguousarray((d > 0)[:, mesh.local_quads])  # (L, q, 4)
+        # the four corner flags of a quad read as one 32-bit word: some but not all above the plane
+        word = corner.view(np.uint32)[..., 0]
+        level, quad = np.nonzero((word != 0) & (word != 0x01010101))
+        corner = corner[level, quad]
+        # quad side k joins corners k and k+1; the plane crosses it where their signs differ
+        crosses.append(corner != np.roll(corner, -1, axis=1))
+        qes.append(mesh.quad_edges[quad] + ((base + level) * n_edges)[:, None])
+        per_group.append((d, mesh, base, len(offsets)))
+        base += len(offsets)
+    cross, qe = np.concatenate(crosses), np.concatenate(qes)
     ids, inv = np.unique(qe[cross], return_inverse=True)
     local = np.full(qe.shape, -1, dtype=np.int64)
     local[cross] = inv
@@ -289,18 +306,23 @@ def sections(v: np.ndarray, normal: np.ndarray, offsets: np.ndarray, mesh: Mesh)
     ok = other >= 0
     _, comp = _components(len(ids), first[ok], other[ok])
     lev, edge = np.divmod(ids, n_edges)
-    le = mesh.local_edges[edge]
-    d0, d1 = d[lev, le[:, 0]], d[lev, le[:, 1]]
-    t = d0 / (d0 - d1)
-    edges = mesh.edges[edge]
+    bounds = np.searchsorted(lev, np.arange(base + 1))
     out = []
-    bounds = np.searchsorted(lev, np.arange(n_levels + 1))
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        if a == b:
-            out.append(Section(np.zeros((0, 2), np.int64), np.zeros(0), np.zeros(0, np.int64), 0))
-            continue
-        # the search labels loops in the order of their first crossing, so one plane's labels
-        # are a run of integers: shifted to start at 0 they are what a search of that plane gives
-        c = comp[a:b] - comp[a:b].min()
-        out.append(Section(edges[a:b], t[a:b], c, int(c.max()) + 1))
+    for d, mesh, b0, n_levels in per_group:
+        lo, hi = bounds[b0], bounds[b0 + n_levels]
+        le = mesh.local_edges[edge[lo:hi]]
+        g_lev = lev[lo:hi] - b0
+        d0, d1 = d[g_lev, le[:, 0]], d[g_lev, le[:, 1]]
+        t = d0 / (d0 - d1)
+        edges = mesh.edges[edge[lo:hi]]
+        secs = []
+        for a, b in zip(bounds[b0 : b0 + n_levels] - lo, bounds[b0 + 1 : b0 + n_levels + 1] - lo):
+            if a == b:
+                secs.append(Section(np.zeros((0, 2), np.int64), np.zeros(0), np.zeros(0, np.int64), 0))
+                continue
+            # the search labels loops in the order of their first crossing, so one plane's labels
+            # are a run of integers: shifted to start at 0 they are what a search of that plane gives
+            c = comp[lo + a : lo + b] - comp[lo + a : lo + b].min()
+            secs.append(Section(edges[a:b], t[a:b], c, int(c.max()) + 1))
+        out.append(secs)
     return out

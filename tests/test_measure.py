@@ -258,7 +258,7 @@ def test_parallel_planes_cut_together_are_the_planes_cut_one_by_one(bodies):
     # sections() serves a sweep's five levels in one pass; each must be exactly the section
     # a plane alone gives (same crossings and points, same loops, labelled alike)
     from bodysize_addon.definitions import get_measurer
-    from bodysize_addon.geometry import section, sections
+    from bodysize_addon.geometry import plane_sections, section, sections
 
     ms = get_measurer()
     v = bodies["template"]
@@ -279,6 +279,27 @@ def test_parallel_planes_cut_together_are_the_planes_cut_one_by_one(bodies):
             assert s.n_comp == alone.n_comp
     many = sections(v, normal, offsets, ms.full)
     assert [s.n_comp for s in many][0] >= 2 and many[-1].n_comp == 0 and many[2].n_comp >= 3
+    # groups of planes with their own normals and part meshes (a body's eight limb sweeps) cut in
+    # one pass: each group's sections are the ones it gets alone
+    other = np.array([1.0, 0.3, -0.2]) / np.linalg.norm([1.0, 0.3, -0.2])
+    groups = [
+        (normal, offsets[:1] + np.array([0.0, 0.1, 0.2, 0.6]), ms.parts["shank.L"]),  # the last misses
+        (other, np.array([-0.5, -0.4, -0.3]), ms.parts["arm.R"]),
+        (normal, offsets[:1], ms.full),
+        (other, np.array([5.0]), ms.parts["torso"]),  # misses the body: one empty section
+    ]
+    for (n, off, mesh), got in zip(groups, plane_sections(v, groups)):
+        alone = sections(v, n, off, mesh)
+        assert len(got) == len(off)
+        for s, a in zip(got, alone):
+            assert np.array_equal(s.edges, a.edges) and np.array_equal(s.t, a.t)
+            assert np.array_equal(s.comp, a.comp) and s.n_comp == a.n_comp
+    assert [[s.n_comp > 0 for s in secs] for secs in plane_sections(v, groups)] == [
+        [True, True, True, False],
+        [True, True, True],
+        [True],
+        [False],
+    ]
 
 
 def test_a_hip_level_below_the_crotch_goes_round_both_thighs(template):
