@@ -97,6 +97,7 @@ MASS_SCALE_KG = 0.1
 MASS_MODEL_TOL_KG = 0.02
 MASS_MODEL_UPDATES = 4  # re-makes of the model a round at most (2 exact masses a round are the rule)
 WEIGHT_KEY = "weight"
+NO_ENTRIES = ("hinge", "floor")  # terms with no gradient entries of their own in a round's sparse sum
 
 
 # -- per-template set-up --------------------------------------------------------------------
@@ -144,13 +145,16 @@ class Refiner:
         self._green.clear()
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        """A^-1 rhs for rhs (13380, k): one blocked back-substitution (~1.6x faster than column by column)."""
+        """A^-1 rhs for rhs (13380, k): one blocked back-substitution (~1.6x faster than column by column).
+
+        SuperLU copies rhs into a Fortran-ordered array: one given in that order is copied
+        as it is, not transposed."""
         if rhs.shape[1] == 0:
             return np.zeros((N_VERTICES, 0))
-        return self._lu.solve(np.ascontiguousarray(rhs))
+        return self._lu.solve(rhs if rhs.flags.f_contiguous else np.asfortranarray(rhs))
 
     def green(self, fields: list) -> np.ndarray:
-        """Basis columns (13380, 3, k): A^-1 applied to each gradient field.
+        """Basis columns (k, 13380, 3), one per field: A^-1 applied to each gradient field.
 
         A field is ``({vertex: 3-vector}, rest (13380, 3))``: point forces at
         landmark vertices use that vertex's scalar Green's function A^-1 e_v
@@ -158,24 +162,30 @@ class Refiner:
         same vertices on every body; the rest is solved per non-zero
         coordinate (horizontal tapes have no z component), all in one block.
         """
-        cols = np.zeros((N_VERTICES, 3, len(fields)))
+        # field-major arrays throughout: each field's column is contiguous where it is built
+        # (the right-hand sides in SuperLU's Fortran order); (13380, 3, k) arrays indexed by
+        # field cost ~11 ms a round in strided gathers and scatters, and reductions over the
+        # 13380 rows of a (13380, 3) array ~0.3 ms each, where one column's takes 0.02
+        cols = np.zeros((len(fields), N_VERTICES, 3))
         need = sorted({v for at, _ in fields for v in at if v not in self._green})
-        rests = np.stack([rest for _, rest in fields], axis=-1) if fields else np.zeros((N_VERTICES, 3, 0))
-        j_idx, c_idx = np.nonzero(np.any(rests != 0.0, axis=0).T)  # each field's non-zero coordinates, field by field
-        rhs = np.zeros((N_VERTICES, len(need) + len(c_idx)))
+        solved = [(j, c) for j, (_, rest) in enumerate(fields) for c in range(3) if rest[:, c].any()]
+        rhs = np.zeros((len(need) + len(solved), N_VERTICES)).T
         rhs[need, np.arange(len(need))] = 1.0
-        rhs[:, len(need) :] = rests[:, c_idx, j_idx]
+        for i, (j, c) in enumerate(solved, start=len(need)):
+            rhs[:, i] = fields[j][1][:, c]
         sol = self.solve(rhs)
         for i, v in enumerate(need):
             self._green[v] = sol[:, i].copy()
             if len(self._green) > GREEN_CACHE:
                 self._green.popitem(last=False)
-        cols[:, c_idx, j_idx] = sol[:, len(need) :]
+        for i, (j, c) in enumerate(solved, start=len(need)):
+            cols[j, :, c] = sol[:, i]
         for j, (at, _) in enumerate(fields):
             for v, g in at.items():
                 gv = self._green[v]
                 self._green.move_to_end(v)
-                cols[:, :, j] += gv[:, None] * g
+                for c in range(3):  # a coordinate at a time: 9x faster than the (13380, 3) broadcast
+                    cols[j, :, c] += gv * g[c]
         return cols
 
     def energy_of(self, d: np.ndarray) -> float:
@@ -234,9 +244,11 @@ class _Term:
 
     kind: a :data:`measure.KINDS` kind, or "height" with ``n_top`` landmark rows
     (``top`` = "max" / "min" over them, e.g. every vertex near the crown for
-    stature) followed by floor rows (min), or "hinge" (one residual per
-    candidate row: how far it passes row 0 along ``axis``, plus ``margin``), or
-    "slide" (a hull or breadth, ``of``, whose points slide onto its ``plane``:
+    stature) followed by floor rows (min) or, with ``floor`` set, above the
+    lowest point of that shared "floor" term (the vertices that may become the
+    lowest, not a row of its own), or "hinge" (one residual per candidate row:
+    how far it passes row 0 along ``axis``, plus ``margin``), or "slide" (a hull
+    or breadth, ``of``, whose points slide onto its ``plane``:
     :func:`.gauges.slide_value_grad`).
     """
 
@@ -246,6 +258,7 @@ class _Term:
         self.axis, self.n_top, self.top, self.margin = axis, n_top, top, margin
         self.sl = slice(0, 0)
         self.hull = None  # the hull of the last evaluation: usually still the hull at the next
+        self.floor = None  # a height's shared "floor" term
 
     def value_grad(self, p: np.ndarray) -> tuple[float, np.ndarray]:
         """(value mm, gradient (m, 3)) at points p (m, 3) metres, from :mod:`.gauges`."""
@@ -261,6 +274,17 @@ class _Term:
             val, G, self.hull = slide_value_grad(p, self.plane, self.of, self.basis, self.axis, self.hull)
             return val, G
         return leaf_value_grad(self, p)
+
+
+def _floored_height(p: np.ndarray, floor: np.ndarray, n_top: int, top: str) -> tuple[float, np.ndarray, int]:
+    """:func:`.gauges.height_value_grad` of the landmark rows ``p`` (n_top, 3) above the lowest of
+    the shared ``floor`` points (f, 3), metres: (value mm, gradient (n_top, 3) at p, which floor point)."""
+    G = np.zeros_like(p)
+    zt = p[:n_top, 2]
+    i = int(np.argmax(zt) if top == "max" else np.argmin(zt))
+    low = int(np.argmin(floor[:, 2]))
+    G[i, 2] = 1.0
+    return float(p[i, 2] - floor[low, 2]) * 1000.0, G, low
 
 
 def _backline_value_grad(p: np.ndarray, basis: np.ndarray) -> tuple[float, np.ndarray]:
@@ -332,6 +356,7 @@ def _terms(keys, gauges, x):
         return aligned[0]
 
     terms, hinges = [], []
+    floor_terms = {}  # floor vertex -> the "floor" term its heights share
     n_t = len(keys)
     hinge_rows, buttock_hinged = 0, False
 
@@ -377,8 +402,11 @@ def _terms(keys, gauges, x):
             if top is None or floor is None:  # not a plain landmark height
                 terms.append(_Term(i, f, "height", leaf.P))
                 continue
-            floors = np.flatnonzero(z <= z[floor] + 1e-3 * FLOOR_BAND_MM)
-            floors = np.r_[floor, floors[floors != floor]]
+            if floor not in floor_terms:
+                # every height stands on the same ~900 vertices near the floor: stacked once, not
+                # once a height (11,000 of a round's 11,200 points were floor rows repeated)
+                floors = np.flatnonzero(z <= z[floor] + 1e-3 * FLOOR_BAND_MM)
+                floor_terms[floor] = _Term(-1, 0.0, "floor", vertex_rows(np.r_[floor, floors[floors != floor]]))
             tops, mode = np.array([top]), "max"
             if k == "stature":
                 tops = np.flatnonzero(z >= z[top] - 1e-3 * FLOOR_BAND_MM)
@@ -386,12 +414,13 @@ def _terms(keys, gauges, x):
             elif k == "crotch_height":
                 c = lm.candidates["crotch"]
                 tops, mode = np.r_[top, c[c != top]], "min"
-            P = vertex_rows(np.r_[tops, floors])
-            terms.append(_Term(i, f, "height", P, n_top=len(tops), top=mode))
+            tm = _Term(i, f, "height", vertex_rows(tops), n_top=len(tops), top=mode)
+            tm.floor = floor_terms[floor]
+            terms.append(tm)
             if k == "buttock_height" and not buttock_hinged:
                 hinge("buttock", top)
                 buttock_hinged = True
-    terms += hinges
+    terms += list(floor_terms.values()) + hinges  # after the gauge terms: rows without gradient entries of their own
     start = 0
     for tm in terms:
         tm.sl = slice(start, start + tm.P.shape[0])
@@ -417,10 +446,11 @@ def _basis_field(gauge, x, landmark_only):
         for r in np.flatnonzero(pulled & vertex):  # landmark rows: a few per gauge
             v = int(P.indices[P.indptr[r]])
             at[v] = at.get(v, 0.0) + f * G[r]
-        # tape points (barycentric rows, ~50 a girth) in one sparse product
-        other = np.flatnonzero(pulled & ~vertex)
-        if len(other):
-            rest += np.asarray(P[other].T @ (f * G[other]))
+        # tape points (barycentric rows, ~50 a girth) in one sparse product; the landmark rows
+        # zeroed rather than the other rows sliced out (a CSR row slice costs more than the product)
+        other = pulled & ~vertex
+        if other.any():
+            rest += np.asarray(P.T @ np.where(other[:, None], f * G, 0.0))
     return at, rest
 
 
@@ -519,10 +549,10 @@ class _RoundProblem:
         self.n_rows = n_t + n_hinge
         # sparse row-summation pattern: the gradient entries of each term sum into its row
         self.rows_of = np.concatenate(
-            [np.full(3 * (tm.sl.stop - tm.sl.start), tm.row) for tm in terms if tm.kind != "hinge"]
+            [np.full(3 * (tm.sl.stop - tm.sl.start), tm.row) for tm in terms if tm.kind not in NO_ENTRIES]
             + [np.zeros(0, dtype=np.int64)]  # weight only: no gauge rows
         ).astype(np.int64)
-        self.gauge_pts = 3 * sum(tm.sl.stop - tm.sl.start for tm in terms if tm.kind != "hinge")
+        self.gauge_pts = 3 * sum(tm.sl.stop - tm.sl.start for tm in terms if tm.kind not in NO_ENTRIES)
         # S (n_rows, gauge_pts): one entry per column, built once; each evaluation only sets its values
         self.S = sparse.csr_matrix(
             (np.ones(self.gauge_pts), (self.rows_of, np.arange(self.gauge_pts))), shape=(self.n_rows, self.gauge_pts)
@@ -541,15 +571,22 @@ class _RoundProblem:
         vals = np.zeros(n_rows)
         gflat = np.zeros(gauge_pts)
         off = 0
+        lows = []  # (row, factor, stacked point) of each height's lowest floor point
         for tm in self.terms:
-            if tm.kind == "hinge":
+            if tm.kind in NO_ENTRIES:
                 continue
-            val, G = tm.value_grad(pts[tm.sl])
+            if tm.floor is not None:
+                val, G, low = _floored_height(pts[tm.sl], pts[tm.floor.sl], tm.n_top, tm.top)
+                lows.append((tm.row, tm.factor, tm.floor.sl.start + low))
+            else:
+                val, G = tm.value_grad(pts[tm.sl])
             vals[tm.row] += tm.factor * val
             gflat[off : off + G.size] = tm.factor * G.ravel()
             off += G.size
         self.S.data[:] = gflat[self.S_order]
         jac = np.asarray(self.S @ Q[:gauge_pts])
+        for row, f, i in lows:
+            jac[row] -= f * Q[3 * i + 2]
         for tm in self.hinges:
             s = pts[tm.sl] @ tm.axis
             r = np.arange(tm.row, tm.row + len(s) - 1)
@@ -705,7 +742,7 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
         new = refiner.green(fields)
         stats["solve_s"] += time.perf_counter() - t0
         n_old = M.shape[0]  # columns whose smoothness products are known
-        raw = np.hstack([raw, new.reshape(3 * N_VERTICES, len(fields))])
+        raw = np.hstack([raw, new.reshape(len(fields), 3 * N_VERTICES).T])
         if fields:
             images.append(_fields_sparse(fields))
         nb = raw.shape[1]

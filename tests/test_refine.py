@@ -238,3 +238,35 @@ def test_a_sliding_tape_follows_its_moved_landmark(bodies, key, landmark):
         dx = 1e-7 * rng.standard_normal(x0.shape)
         fd = (slid(x0 + dx)[0] - slid(x0 - dx)[0]) / 2
         assert fd == pytest.approx(1000.0 * float(np.sum(grad * dx)), rel=1e-4)
+
+
+def test_a_rounds_jacobian_is_exact_and_its_heights_share_one_floor(bodies):
+    """A round's residual rows (all 26, with the hinges) start at the located values, and their
+    Jacobian over a smooth basis matches finite differences; the ~900 vertices near the floor,
+    which any height may come to stand on, are stacked once for all heights."""
+    import bodysize_addon.refine as refine_module
+
+    x0 = bodies[2]
+    located = locate(x0)
+    terms, n_hinge = refine_module._terms(list(KEYS), [located[k] for k in KEYS], x0)
+    floors = [tm for tm in terms if tm.kind == "floor"]
+    heights = [tm for tm in terms if tm.kind == "height"]
+    assert len(floors) == 1 and floors[0].P.shape[0] > 100
+    assert len(heights) >= 8 and all(tm.floor is floors[0] and tm.P.shape[0] == tm.n_top for tm in heights)
+    # six smooth displacement fields (mm per unit coefficient) as the basis
+    rng = np.random.default_rng(4)
+    a, b = rng.normal(size=(6, 3)) * 3.0, rng.uniform(0, 2 * np.pi, size=6)
+    raw = np.stack([np.sin(x0 @ a[i] + b[i])[:, None] * rng.normal(size=3) for i in range(6)], axis=-1)
+    n_t = len(KEYS)
+    problem = refine_module._RoundProblem(
+        terms, n_t, n_hinge, x0, raw.reshape(-1, 6), np.eye(6), np.zeros(n_t), np.ones(n_t), np.zeros(n_t)
+    )
+    assert np.allclose(problem.gauges_at(np.zeros(6))[0][:n_t], [located[k].evaluate(x0) for k in KEYS], atol=1e-6)
+    # away from the start, where the flat sole's vertices tie for the lowest
+    z = rng.normal(size=6)
+    vals, jac = problem.gauges_at(z)
+    h = 1e-4
+    for _ in range(3):
+        dz = rng.normal(size=6)
+        fd = (problem.gauges_at(z + h * dz)[0] - problem.gauges_at(z - h * dz)[0]) / (2 * h)
+        assert np.allclose(fd, jac @ dz, rtol=1e-4, atol=1e-5), np.abs(fd - jac @ dz).max()
