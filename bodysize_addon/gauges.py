@@ -37,14 +37,15 @@ def row(cols, weights) -> sparse.csr_matrix:
 
 def vertex_row(i: int) -> sparse.csr_matrix:
     """(1, 13380) CSR selecting vertex ``i``."""
-    return row([int(i)], [1.0])
+    return vertex_rows([int(i)])
 
 
 def vertex_rows(ids) -> sparse.csr_matrix:
     """(n, 13380) CSR selecting vertices ``ids`` in order."""
-    ids = np.asarray(ids, dtype=np.int64)
+    # int32 indices, as scipy stores them: int64 ones cost a scan and a cast, half the construction
+    ids = np.asarray(ids, dtype=np.int32)
     n = len(ids)
-    return sparse.csr_matrix((np.ones(n), ids, np.arange(n + 1)), shape=(n, N_VERTICES))
+    return sparse.csr_matrix((np.ones(n), ids, np.arange(n + 1, dtype=np.int32)), shape=(n, N_VERTICES))
 
 
 @dataclass(frozen=True, eq=False)

@@ -158,8 +158,10 @@ class Section:
         k = len(t)
         data = np.empty(2 * k)
         data[0::2], data[1::2] = 1.0 - t, t
-        # built as CSR directly (two entries a row, edges sorted): no COO conversion
-        return sparse.csr_matrix((data, e.ravel(), np.arange(0, 2 * k + 1, 2)), shape=(k, N_VERTICES))
+        # built as CSR directly (two entries a row, edges sorted): no COO conversion; int32 indices,
+        # as scipy stores them (int64 ones cost a scan and a cast, half the construction)
+        indptr = np.arange(0, 2 * k + 1, 2, dtype=np.int32)
+        return sparse.csr_matrix((data, e.ravel().astype(np.int32), indptr), shape=(k, N_VERTICES))
 
     def combined_rows(self, select: np.ndarray, coeffs: np.ndarray) -> sparse.csr_matrix:
         """(k, 13380) CSR of points that are combinations ``coeffs`` (k, m) of the m crossings ``select`` (indices)."""

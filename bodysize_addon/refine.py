@@ -694,8 +694,8 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
     re-solves from the initial body.
     ``mass``: None or {"target" kg, "sw", "slack" kg, "density" kg/m^3}: one
     more residual (the body's mass) and its inflation direction in the basis.
-    ``tried``: None or a list that gets (d, {key: Gauge} located on x0 + d) of every
-    round's body located on the way (the caller keeps the best of them).
+    ``tried``: None or a list that gets (d, {key: Gauge} located on x0 + d, {key: mm} their
+    values there) of every round's body located on the way (the caller keeps the best of them).
     """
     n_t = len(keys)
     landmark_only = refiner.energy == "smooth"
@@ -720,9 +720,11 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
             located = locate(x, upright=False)
             gauges = [located[k] for k in keys]
             stats["locate_s"] += time.perf_counter() - t0
+            # every tape's value, once: the check's and the caller's choice of the best body
+            values = {k: g.evaluate(x) for k, g in located.items()}
             if tried is not None:
-                tried.append((d, located))
-            vals = np.array([g.evaluate(x) for g in gauges])
+                tried.append((d, located, values))
+            vals = np.array([values[k] for k in keys])
             # a key needs new directions only where the re-located tape disagrees with the
             # fixed one about its residual; a residual the fixed gauges agree on is the accepted
             # trade-off, and a predicted key inside its dead zone has none either way
@@ -927,7 +929,7 @@ def refine(
         pulled[WEIGHT_KEY], kw[WEIGHT_KEY] = mass["target"], mass["sw"] ** 2
         ks = {**(ks or {}), WEIGHT_KEY: mass["slack"]}
     # bodies tried, each with its tapes located on it: the rounds' and the solution
-    tried: list[tuple[np.ndarray, dict]] = []
+    tried: list[tuple[np.ndarray, dict, dict | None]] = []  # (d, tapes, their values or None: not yet taken)
     failure = ""
     try:
         d, gauges, located = _solve_reduced(
@@ -936,7 +938,7 @@ def refine(
         if located is None:  # (a round that agreed has located them on this very body)
             located = locate(x0 + 1e-3 * d, upright=False)  # checks it is still a body with every tape section
         if not tried or tried[-1][0] is not d:
-            tried.append((d, located))
+            tried.append((d, located, None))
     except _BODY_FAILURES as exc:
         failure = f"{type(exc).__name__}: {exc}"
     # Never further from the targets than the start.  The solution is returned when it is not;
@@ -949,10 +951,10 @@ def refine(
     start_score = objective(start_values, pulled, kw, ks)
     best = (start_score, None, start_values)
     for i in reversed(range(len(tried))):  # the solution first
-        d_i, located_i = tried[i]
+        d_i, located_i, values_i = tried[i]
         x_i = x0 + 1e-3 * d_i
         try:
-            values_i = {k: g.evaluate(x_i) for k, g in located_i.items()}
+            values_i = dict(values_i) if values_i is not None else {k: g.evaluate(x_i) for k, g in located_i.items()}
             if mass is not None:
                 values_i[WEIGHT_KEY] = mass["density"] * body_volume(x_i)
         except _BODY_FAILURES as exc:  # a tape's loop degenerated
@@ -968,17 +970,15 @@ def refine(
     if kept:  # the best iterate is the start: never return a body further from the targets
         reason = failure or "the refined body was further from the targets"
         out, out_values, d, located = x0.copy(), start_values, np.zeros_like(x0), all_gauges
-        gauges = [all_gauges[k] for k in keys]
     else:
         reason = ""
-        d, located = tried[best[1]]
+        d, located, _ = tried[best[1]]
         out, out_values = x0 + 1e-3 * d, best[2]
-        gauges = [located[k] for k in keys]
     stats["bodies_tried"] = len(tried)
     stats["returned"] = 0 if kept else best[1] + 1  # which of them (1 = the first round's), 0: the start
     if info is not None:
         info.update(measured=out_values, kept_start=bool(kept), kept_start_reason=reason, gauges=located)
-        vals = np.array([g.evaluate(out) for g in gauges])
+        vals = np.array([out_values[k] for k in keys])  # the tapes ``located`` on ``out``, taken above
         fit = float(np.sum(w * (vals - t) ** 2))
         smooth = refiner.energy_of(d)
         info.update(
