@@ -501,6 +501,20 @@ def _stretch_fields(leaves: list[_Leaf], z: np.ndarray) -> np.ndarray:
     return out
 
 
+def _z_images(AZ: np.ndarray) -> sparse.csc_matrix:
+    """(3 * 13380, k) CSC of k vertical fields' A-images ``AZ`` (13380, k): their z entries, zeros left out.
+
+    Built from the columns, not from a dense (40,140, k) block whose x and y rows are all zero
+    (scanning it cost ~5 ms a call)."""
+    keep = AZ != 0.0
+    rows = 3 * np.arange(N_VERTICES) + 2
+    indptr = np.zeros(AZ.shape[1] + 1, dtype=np.int64)
+    np.cumsum(keep.sum(axis=0), out=indptr[1:])
+    indices = np.concatenate([rows[keep[:, j]] for j in range(AZ.shape[1])] + [np.zeros(0, np.int64)])
+    data = np.concatenate([AZ[keep[:, j], j] for j in range(AZ.shape[1])] + [np.zeros(0)])
+    return sparse.csc_matrix((data, indices, indptr), shape=(3 * N_VERTICES, AZ.shape[1]))
+
+
 def _field_dense(field) -> np.ndarray:
     """(13380, 3) gradient field of a (landmark dict, rest) split."""
     at, rest = field
@@ -517,7 +531,7 @@ def _fields_sparse(fields: list) -> sparse.csc_matrix:
     scanning a dense (40,140, k) block (which cost ~7 ms a round).
     """
     cols = [_field_dense(f).ravel() for f in fields]
-    idx = [np.flatnonzero(c) for c in cols]
+    idx = [np.flatnonzero(c != 0.0) for c in cols]  # on the bools: 10x faster than on the floats
     indptr = np.zeros(len(cols) + 1, dtype=np.int64)
     np.cumsum([len(i) for i in idx], out=indptr[1:])
     data = np.concatenate([c[i] for c, i in zip(cols, idx)] + [np.zeros(0)])
@@ -707,7 +721,7 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
         leaves0 = [_Leaf(leaf, x0) for g in gauges for leaf, _ in leaves(g)]
         S = _stretch_fields(leaves0, x0[:, 2])
         raw = S.reshape(3 * N_VERTICES, S.shape[2])
-        images.append(sparse.csc_matrix((refiner.A @ S.reshape(N_VERTICES, -1)).reshape(raw.shape)))
+        images.append(_z_images(refiner.A @ S[:, 2, :]))
     band = np.zeros(n_t) if slack is None else slack
     d = np.zeros((N_VERTICES, 3))
     c = np.zeros(0)  # d = raw @ c
