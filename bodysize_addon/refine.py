@@ -735,10 +735,13 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
             gauges = [located[k] for k in keys]
             stats["locate_s"] += time.perf_counter() - t0
             # every tape's value, once: the check's and the caller's choice of the best body
-            values = {k: g.evaluate(x) for k, g in located.items()}
+            try:
+                values = {k: g.evaluate(x) for k, g in located.items()}
+            except _BODY_FAILURES:  # a tape not refined here degenerated: the caller skips this body
+                values = None
             if tried is not None:
                 tried.append((d, located, values))
-            vals = np.array([values[k] for k in keys])
+            vals = np.array([g.evaluate(x) for g in gauges] if values is None else [values[k] for k in keys])
             # a key needs new directions only where the re-located tape disagrees with the
             # fixed one about its residual; a residual the fixed gauges agree on is the accepted
             # trade-off, and a predicted key inside its dead zone has none either way

@@ -56,7 +56,7 @@ def test_a_later_round_that_gets_worse_returns_the_best_round(body, targets, mon
     def flips(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, band, mass=None, tried=None):
         from bodysize_addon.measure import locate
 
-        tried.append((good, locate(x0 + 1e-3 * good, upright=False)))
+        tried.append((good, locate(x0 + 1e-3 * good, upright=False), None))  # values: not taken
         return _worse(x0), gauges, None
 
     monkeypatch.setattr(refine_mod, "_solve_reduced", flips)
@@ -81,7 +81,7 @@ def test_a_body_whose_tape_degenerates_is_skipped_for_the_best_round(body, targe
     def degenerates(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, band, mass=None, tried=None):
         from bodysize_addon.measure import locate
 
-        tried.append((good, locate(x0 + 1e-3 * good, upright=False)))
+        tried.append((good, locate(x0 + 1e-3 * good, upright=False), None))  # values: not taken
         return _worse(x0), gauges, {k: Degenerate() for k in KEYS}
 
     monkeypatch.setattr(refine_mod, "_solve_reduced", degenerates)
