@@ -52,6 +52,7 @@ import numpy as np
 
 from .errors import BodysizeError
 from .keys import ALL_KEYS, KEYS, RANGES, SEXES, check_value
+from .threads import THREAD_ENV
 
 FORMATS = ("obj", "ply", "npz")
 ENGINES = ("local", "dask")
@@ -76,17 +77,6 @@ MAX_TASK_ROWS = 16  # at most this many rows per task (obj/ply); fewer when ther
 MAX_ID_LENGTH = 120
 MANIFEST_EVERY_S = 2.0  # rewrite the manifest at most this often while running
 TMP_PREFIX = ".bodysize-tmp-"
-# Thread pools of the BLAS/OpenMP libraries numpy and scipy may load.  One thread per worker
-# process: the processes are the parallelism, and a multi-threaded BLAS may split sums
-# differently with the thread count, which would break bit-identical output.
-THREAD_ENV = (
-    "OMP_NUM_THREADS",
-    "OPENBLAS_NUM_THREADS",
-    "MKL_NUM_THREADS",
-    "VECLIB_MAXIMUM_THREADS",
-    "NUMEXPR_NUM_THREADS",
-    "BLIS_NUM_THREADS",
-)
 _WINDOWS_RESERVED = {"CON", "PRN", "AUX", "NUL", *(f"COM{i}" for i in range(1, 10)), *(f"LPT{i}" for i in range(1, 10))}
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # fixed member time stamps: npz files are byte-identical
@@ -402,7 +392,11 @@ def _peak_rss_mb() -> float | None:
 
 
 def limit_threads() -> None:
-    """One BLAS/OpenMP thread (environment, before numpy is imported in a new process)."""
+    """One BLAS/OpenMP thread (environment, before numpy is imported in a new process).
+
+    One thread per worker process, whatever the environment says: the processes are the
+    parallelism, and a multi-threaded BLAS may split sums differently with the thread count,
+    which would break bit-identical output."""
     for var in THREAD_ENV:
         os.environ[var] = "1"
 

@@ -1,0 +1,63 @@
+"""The command line's body commands run with one BLAS thread unless the user chose a count."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+# what the entry point left in the environment, printed as the process exits (after main() returns)
+PROBE = (
+    "import atexit, os, runpy, sys; "
+    "atexit.register(lambda: print('BLAS=' + str(os.environ.get('OPENBLAS_NUM_THREADS')), file=sys.stderr)); "
+    "sys.argv = ['bodysize_addon'] + sys.argv[1:]; "
+    "runpy.run_module('bodysize_addon', run_name='__main__', alter_sys=True)"
+)
+
+
+def _blas_env(args, **env):
+    base = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS") and k != "VECLIB_MAXIMUM_THREADS"}
+    proc = subprocess.run(
+        [sys.executable, "-c", PROBE, *args],
+        cwd=ROOT,
+        env={**base, "PYTHONPATH": str(ROOT), **env},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    line = [ln for ln in proc.stderr.splitlines() if ln.startswith("BLAS=")]
+    return proc.returncode, line[-1].removeprefix("BLAS=") if line else None
+
+
+@pytest.mark.parametrize(
+    "args, want",
+    [
+        (["predict", "--sex", "male", "--set", "stature=1800"], "1"),
+        (["--debug", "predict", "--sex", "female", "--set", "stature=1600"], "1"),  # an option first
+        (["regions"], "None"),  # not a body command: the library's pools stay as they are
+    ],
+)
+def test_body_commands_run_with_one_blas_thread(args, want):
+    code, blas = _blas_env(args)
+    assert code == 0 and blas == want, (args, code, blas)
+
+
+def test_a_thread_count_the_user_set_is_kept():
+    assert _blas_env(["predict", "--sex", "male", "--set", "stature=1800"], OPENBLAS_NUM_THREADS="2")[1] == "2"
+
+
+def test_the_thread_module_loads_before_numpy():
+    # the pool size is read when numpy loads: the entry point must get there first
+    out = subprocess.run(
+        [sys.executable, "-c", "import sys, bodysize_addon.threads; print('numpy' in sys.modules)"],
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.stdout.strip() == "False"
