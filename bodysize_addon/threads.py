@@ -2,9 +2,9 @@
 
 numpy's BLAS (OpenBLAS in the wheels) starts a thread per core on the first large product and
 keeps them spinning between calls.  A body's products are small: with a two-thread pool on
-this 2-core machine a refined body took 2.2 x the CPU time and 6-16 % more wall time than with
-one thread (``scripts/bench_threads.py``, docs/performance.md), and the spinning threads take
-the cores other processes need.  The pool size is read from the environment when numpy loads,
+this 2-core machine a body took 2.0-2.3 x the CPU time of one thread, and a refined body 12-17 %
+more wall time (``scripts/bench_threads.py``, docs/performance.md); the spinning threads also
+take the cores other processes need.  The pool size is read from the environment when numpy loads,
 so it is set before that, and only where the user has not set it.
 """
 
@@ -22,8 +22,8 @@ THREAD_ENV = (
     "BLIS_NUM_THREADS",
 )
 # Command-line commands that make or measure bodies (training, evaluation and the benchmark keep
-# the library's pools: their large products gain from them, and the bench times what Blender's
-# numpy does)
+# the library's pools: training gains 2 % from a second thread, and the bench times what
+# Blender's numpy does)
 BODY_COMMANDS = ("generate", "measure", "predict", "batch")
 
 
