@@ -404,7 +404,7 @@ def _terms(keys, gauges, x):
                 continue
             if floor not in floor_terms:
                 # every height stands on the same ~900 vertices near the floor: stacked once, not
-                # once a height (11,000 of a round's 11,200 points were floor rows repeated)
+                # once a height (~9,700 of a round's 11,200 points were floor rows repeated)
                 floors = np.flatnonzero(z <= z[floor] + 1e-3 * FLOOR_BAND_MM)
                 floor_terms[floor] = _Term(-1, 0.0, "floor", vertex_rows(np.r_[floor, floors[floors != floor]]))
             tops, mode = np.array([top]), "max"
