@@ -46,6 +46,20 @@ def test_body_commands_run_with_one_blas_thread(args, want):
     assert code == 0 and blas == want, (args, code, blas)
 
 
+def test_the_build_packages_alias_of_the_command_line_does_the_same():
+    probe = PROBE.replace("'bodysize_addon'", "'bodysize_build'")
+    base = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    proc = subprocess.run(
+        [sys.executable, "-c", probe, "predict", "--sex", "male", "--set", "stature=1800"],
+        cwd=ROOT,
+        env={**base, "PYTHONPATH": str(ROOT)},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0 and "BLAS=1" in proc.stderr, proc.stderr[-300:]
+
+
 def test_a_thread_count_the_user_set_is_kept():
     assert _blas_env(["predict", "--sex", "male", "--set", "stature=1800"], OPENBLAS_NUM_THREADS="2")[1] == "2"
 
