@@ -2,14 +2,18 @@
 
 Measures, per sex, on this machine: decoder set-up, predicting missing
 measurements, decoding, refinement, a whole ``generate`` with and without
-refinement (from 4 given measurements), and measuring a body; plus the time
-and peak memory of training one sex's default model (run as a child process,
-peak resident set from ``getrusage``).  A benchmark that prints numbers, not
-a test.
+refinement (from 4 given measurements, and from all 26 of held-out ANSUR II
+people), and measuring a body; plus the time and peak memory of training one
+sex's default model (run as a child process, peak resident set from
+``getrusage``).  The steps run with the BLAS thread pools numpy starts with (as
+in Blender); the 26-given bodies are also timed in a child process with one
+BLAS thread, as the command line's body commands run (:mod:`bodysize_addon.threads`).
+A benchmark that prints numbers, not a test.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import resource
 import subprocess
@@ -70,6 +74,39 @@ def _held_out_people(sex: str, n: int) -> list[dict] | None:
     return [{k: float(v) for k, v in zip(KEYS, row)} for row in rows]
 
 
+# a child process: the BLAS pool size is read when numpy loads
+ONE_THREAD_CHILD = r"""
+import json, sys, time
+import numpy as np
+from bodysize_addon.generate import Generator
+from bodysize_build.bench import _held_out_people, _median_each_ms
+sex, n = sys.argv[1], int(sys.argv[2])
+people = _held_out_people(sex, n)
+gen = Generator(sex)
+gen.generate(people[0], refine=True)  # warm caches
+print(json.dumps({
+    "generate_26_1t_ms": _median_each_ms(lambda g: gen.generate(g, refine=False), people),
+    "generate_26_refined_1t_ms": _median_each_ms(lambda g: gen.generate(g, refine=True), people),
+}))
+"""
+
+
+def _one_blas_thread_26(sex: str, n: int) -> dict:
+    """Medians (ms) of ``generate`` on the first ``n`` held-out people, all 26 given, without and
+    with refinement, in a child process with one BLAS thread (the command line's body commands)."""
+    from bodysize_addon.threads import THREAD_ENV
+
+    out = subprocess.run(
+        [sys.executable, "-c", ONE_THREAD_CHILD, sex, str(n)],
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT), **{v: "1" for v in THREAD_ENV}},
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def bench_sex(sex: str, repeats: int) -> dict:
     from bodysize_addon.decoding import Decoder
     from bodysize_addon.generate import Generator
@@ -95,6 +132,7 @@ def bench_sex(sex: str, repeats: int) -> dict:
         all_given = {
             "generate_26_ms": _median_each_ms(lambda g: gen.generate(g, refine=False), people),
             "generate_26_refined_ms": _median_each_ms(lambda g: gen.generate(g, refine=True), people),
+            **_one_blas_thread_26(sex, repeats),
         }
     return {
         "machine_ms": _machine_reference_ms(repeats),
@@ -159,6 +197,8 @@ def run(repeats: int = 15, train: bool = True, out: Path = DOCS / "performance.m
         ("generate_refined_ms", "generate with refinement (4 given), ms"),
         ("generate_26_ms", "generate without refinement (26 given, held-out ANSUR II people), ms"),
         ("generate_26_refined_ms", "generate with refinement (26 given, held-out ANSUR II people), ms"),
+        ("generate_26_1t_ms", "the same without refinement, one BLAS thread (the command line), ms"),
+        ("generate_26_refined_1t_ms", "the same with refinement, one BLAS thread (the command line), ms"),
         ("train_s", "train one sex ({train_bodies:,} bodies), s"),
         ("train_peak_mb", "train peak memory, MB"),
     ]
@@ -186,6 +226,8 @@ def run(repeats: int = 15, train: bool = True, out: Path = DOCS / "performance.m
         "training 1,000+ bodies of one sex <= 10 min within 8 GB; issue 9, on all 26 given of held-out",
         'people, <= 60 ms without and <= 300 ms with refinement. "generate" includes measuring the result',
         "for its report; without refinement it also includes the two measurement-feedback decodes.",
+        "The steps run with the BLAS thread pools numpy starts with, as in Blender; the command line's",
+        "generate, measure, predict and batch run with one thread (bodysize_addon/threads.py).",
         "Where refinement time goes: docs/refinement.md.",
         "",
     ]
