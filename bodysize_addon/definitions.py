@@ -360,18 +360,19 @@ class Body:
     def waist(self) -> tuple[Section, np.ndarray]:
         return self.level(self.z[self.V["omphalion"]], self.ms.mask["torso"])
 
-    # the landmarks whose height is each section's level: (vertex ids, weights)
-    @property
-    def chest_anchor(self) -> tuple:
-        return (self.V["nipple.L"], self.V["nipple.R"]), (0.5, 0.5)
+    # each level section's Plane, through the landmarks whose height is its level (shared by a
+    # girth and the breadth taken on the same section)
+    @cached_property
+    def chest_plane(self) -> Plane:
+        return self.level_plane(*self.chest, ((self.V["nipple.L"], self.V["nipple.R"]), (0.5, 0.5)))
 
-    @property
-    def waist_anchor(self) -> tuple:
-        return (self.V["omphalion"],), (1.0,)
+    @cached_property
+    def waist_plane(self) -> Plane:
+        return self.level_plane(*self.waist, ((self.V["omphalion"],), (1.0,)))
 
-    @property
-    def hip_anchor(self) -> tuple:
-        return (self.buttock,), (1.0,)
+    @cached_property
+    def hip_plane(self) -> Plane:
+        return self.level_plane(*self.hip, ((self.buttock,), (1.0,)))
 
     @cached_property
     def hip(self) -> tuple[Section, np.ndarray]:
@@ -465,17 +466,17 @@ def neck_base_girth(b: Body) -> Gauge:
 
 def chest_girth(b: Body) -> Gauge:
     """Horizontal at nipple level."""
-    return b.girth("chest_girth", *b.chest, Z_AXIS, b.level_plane(*b.chest, b.chest_anchor))
+    return b.girth("chest_girth", *b.chest, Z_AXIS, b.chest_plane)
 
 
 def waist_girth(b: Body) -> Gauge:
     """Horizontal at omphalion level."""
-    return b.girth("waist_girth", *b.waist, Z_AXIS, b.level_plane(*b.waist, b.waist_anchor))
+    return b.girth("waist_girth", *b.waist, Z_AXIS, b.waist_plane)
 
 
 def hip_girth(b: Body) -> Gauge:
     """Horizontal at the level of the most posterior buttock point."""
-    return b.girth("hip_girth", *b.hip, Z_AXIS, b.level_plane(*b.hip, b.hip_anchor))
+    return b.girth("hip_girth", *b.hip, Z_AXIS, b.hip_plane)
 
 
 def thigh_girth(b: Body) -> Gauge:
@@ -539,13 +540,13 @@ def shoulder_breadth(b: Body) -> Gauge:
 def chest_breadth(b: Body) -> Gauge:
     """Width of the chest-girth section."""
     sec, sel = b.chest
-    return Gauge("chest_breadth", "breadth", sec.rows(sel), axis=b.x_in, plane=b.level_plane(sec, sel, b.chest_anchor))
+    return Gauge("chest_breadth", "breadth", sec.rows(sel), axis=b.x_in, plane=b.chest_plane)
 
 
 def waist_breadth(b: Body) -> Gauge:
     """Width of the waist-girth section."""
     sec, sel = b.waist
-    return Gauge("waist_breadth", "breadth", sec.rows(sel), axis=b.x_in, plane=b.level_plane(sec, sel, b.waist_anchor))
+    return Gauge("waist_breadth", "breadth", sec.rows(sel), axis=b.x_in, plane=b.waist_plane)
 
 
 def hip_breadth(b: Body) -> Gauge:

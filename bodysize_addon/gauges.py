@@ -174,13 +174,33 @@ def leaves(gauge: Gauge) -> list[tuple[Gauge, float]]:
 def height_value_grad(p: np.ndarray, n_top: int = 1, top: str = "max") -> tuple[float, np.ndarray]:
     """Height of the highest (``top="max"``) or lowest of the first ``n_top`` points above the
     lowest of the others: (value mm, gradient (m, 3))."""
+    val, G_top, low = floored_height_value_grad(p[:n_top], p[n_top:], top)
     G = np.zeros_like(p)
-    zt = p[:n_top, 2]
+    G[:n_top] = G_top
+    G[n_top + low, 2] = -1.0
+    return val, G
+
+
+def floored_height_value_grad(tops: np.ndarray, floor: np.ndarray, top: str = "max") -> tuple[float, np.ndarray, int]:
+    """Height of the highest (``top="max"``) or lowest of the points ``tops`` (n, 3) above the
+    lowest of ``floor`` (f, 3), metres: (value mm, gradient (n, 3) at ``tops``, which floor point;
+    its gradient is -1 in z)."""
+    G = np.zeros_like(tops)
+    zt = tops[:, 2]
     i = int(np.argmax(zt) if top == "max" else np.argmin(zt))
-    low = n_top + int(np.argmin(p[n_top:, 2]))
-    G[i, 2] += 1.0
-    G[low, 2] -= 1.0
-    return float(p[i, 2] - p[low, 2]) * 1000.0, G
+    low = int(np.argmin(floor[:, 2]))
+    G[i, 2] = 1.0
+    return float(tops[i, 2] - floor[low, 2]) * 1000.0, G, low
+
+
+def breadth_value_grad(p: np.ndarray, axis: np.ndarray) -> tuple[float, np.ndarray]:
+    """Extent of the points p (m, 3) metres along the unit ``axis``: (value mm, gradient (m, 3))."""
+    G = np.zeros_like(p)
+    s = p @ axis
+    hi, lo = int(np.argmax(s)), int(np.argmin(s))
+    G[hi] += axis
+    G[lo] -= axis
+    return float(s[hi] - s[lo]) * 1000.0, G
 
 
 def polyline_value_grad(p: np.ndarray) -> tuple[float, np.ndarray]:
@@ -293,12 +313,7 @@ def slide_value_grad(
         hull = hull_order(q2, hull)
         val, Gq = hull_value_grad_2d(q2, hull, basis)
     else:
-        s = q @ axis
-        hi, lo = int(np.argmax(s)), int(np.argmin(s))
-        Gq = np.zeros_like(q)
-        Gq[hi] += axis
-        Gq[lo] -= axis
-        val = float(s[hi] - s[lo]) * 1000.0
+        val, Gq = breadth_value_grad(q, axis)
     if plane.cut is None:
         Gc = Gq if plane.combine is None else plane.combine.T @ Gq
     else:
@@ -348,12 +363,7 @@ def leaf_value_grad(leaf: Gauge, p: np.ndarray) -> tuple[float, np.ndarray]:
     if kind == "hull":
         return hull_value_grad(p, plane_basis(leaf.normal))
     if kind == "breadth":
-        G = np.zeros_like(p)
-        s = p @ leaf.axis
-        hi, lo = int(np.argmax(s)), int(np.argmin(s))
-        G[hi] += leaf.axis
-        G[lo] -= leaf.axis
-        return float(s[hi] - s[lo]) * 1000.0, G
+        return breadth_value_grad(p, leaf.axis)
     raise BodysizeError(f"unknown gauge kind {kind!r}")
 
 

@@ -50,6 +50,7 @@ from scipy.sparse.linalg import splu
 from .definitions import get_measurer
 from .errors import BodysizeError
 from .gauges import (
+    floored_height_value_grad,
     height_value_grad,
     hull_order,
     hull_value_grad_2d,
@@ -274,17 +275,6 @@ class _Term:
             val, G, self.hull = slide_value_grad(p, self.plane, self.of, self.basis, self.axis, self.hull)
             return val, G
         return leaf_value_grad(self, p)
-
-
-def _floored_height(p: np.ndarray, floor: np.ndarray, n_top: int, top: str) -> tuple[float, np.ndarray, int]:
-    """:func:`.gauges.height_value_grad` of the landmark rows ``p`` (n_top, 3) above the lowest of
-    the shared ``floor`` points (f, 3), metres: (value mm, gradient (n_top, 3) at p, which floor point)."""
-    G = np.zeros_like(p)
-    zt = p[:n_top, 2]
-    i = int(np.argmax(zt) if top == "max" else np.argmin(zt))
-    low = int(np.argmin(floor[:, 2]))
-    G[i, 2] = 1.0
-    return float(p[i, 2] - floor[low, 2]) * 1000.0, G, low
 
 
 def _backline_value_grad(p: np.ndarray, basis: np.ndarray) -> tuple[float, np.ndarray]:
@@ -590,7 +580,7 @@ class _RoundProblem:
             if tm.kind in NO_ENTRIES:
                 continue
             if tm.floor is not None:
-                val, G, low = _floored_height(pts[tm.sl], pts[tm.floor.sl], tm.n_top, tm.top)
+                val, G, low = floored_height_value_grad(pts[tm.sl], pts[tm.floor.sl], tm.top)
                 lows.append((tm.row, tm.factor, tm.floor.sl.start + low))
             else:
                 val, G = tm.value_grad(pts[tm.sl])
