@@ -26,8 +26,10 @@ from .geometry import (
     align_about_z,
     back_tape,
     cut_polygon,
-    hull_perimeter,
+    hull_perimeters,
     loop_order,
+    nearest_loops,
+    plane_basis,
     plane_sections,
     section,
     sections,
@@ -293,10 +295,9 @@ class Body:
             centres = [a + t * (b - a) for t in ts]
             groups.append((axis, np.array([float(c @ axis) for c in centres]), mesh))
             frames.append((axis, centres))
-        return [
-            [(sec, sec.pick_nearest(v, c), axis) for sec, c in zip(secs, centres)]
-            for secs, (axis, centres) in zip(plane_sections(v, groups), frames)
-        ]
+        cut = plane_sections(v, groups)
+        sels = iter(nearest_loops(v, [s for secs in cut for s in secs], [c for _, cs in frames for c in cs]))
+        return [[(sec, next(sels), axis) for sec in secs] for secs, (axis, _) in zip(cut, frames)]
 
     @cached_property
     def limb_sweeps(self) -> dict:
@@ -308,9 +309,10 @@ class Body:
         cost, and these are 24 of a body's 26 sections)."""
         v = self.v
 
-        def girth(plane):
-            sec, sel, axis = plane
-            return hull_perimeter(sec.points(v, sel), axis)
+        def girths(planes):
+            # every loop's tape at once (:func:`.geometry.hull_perimeters`): 48 Qhull calls were
+            # a fifth of a body's measuring
+            return hull_perimeters([sec.points(v, sel) @ plane_basis(axis).T for sec, sel, axis in planes]).tolist()
 
         limbs, specs = [], []
         for key, (ja, jb, lo_hi, part, best) in LIMB_SWEEPS.items():
@@ -319,8 +321,10 @@ class Body:
                 limbs.append((self.J[f"{ja}.{s}"], self.J[f"{jb}.{s}"], ts, self.ms.parts[f"{part}.{s}"]))
                 specs.append((key, s, ts, best))
         out, again, tops = {}, [], []
-        for (key, s, ts, best), (a, b, _, mesh), planes in zip(specs, limbs, self.limb_planes(limbs)):
-            vals = [girth(pl) for pl in planes]
+        swept = self.limb_planes(limbs)
+        flat = iter(girths([pl for planes in swept for pl in planes]))
+        for (key, s, ts, best), (a, b, _, mesh), planes in zip(specs, limbs, swept):
+            vals = [next(flat) for _ in planes]
             i = int(best(vals))
             out[key, s] = planes[i]
             if 0 < i < len(ts) - 1:
@@ -331,9 +335,11 @@ class Body:
                     tt = ts[i] + 0.5 * (f0 - f2) / den * (ts[1] - ts[0])
                     again.append((a, b, [tt], mesh))
                     tops.append((key, s, vals[i], best))
-        for (key, s, val, best), planes in zip(tops, self.limb_planes(again) if again else []):
-            if best([val, girth(planes[0])]) == 1:
-                out[key, s] = planes[0]
+        if again:
+            planes = [p[0] for p in self.limb_planes(again)]
+            for (key, s, val, best), plane, top in zip(tops, planes, girths(planes)):
+                if best([val, top]) == 1:
+                    out[key, s] = plane
         return out
 
     def limb_girth(self, key) -> Gauge:

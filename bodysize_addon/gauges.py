@@ -21,7 +21,7 @@ import numpy as np
 from scipy import sparse
 
 from .errors import BodysizeError
-from .geometry import convex_hull, hull_perimeter, plane_basis
+from .geometry import convex_hull, hull_perimeter, hull_perimeters, plane_basis
 from .template import N_VERTICES
 
 KINDS = ("height", "distance", "polyline", "hull", "breadth")
@@ -153,6 +153,25 @@ class Gauge:
         if self.parts:
             return tuple(g.points(vertices) for g in self.parts)
         return (self.points(vertices),)
+
+
+def evaluate_all(gauges: dict, vertices: np.ndarray) -> dict:
+    """{key: mm} of ``Gauge.evaluate`` for every gauge of ``gauges`` {key: Gauge}, on (13380, 3) metres.
+
+    The girths' convex hulls are taken together (:func:`.geometry.hull_perimeters`): one
+    Qhull call each was most of the time of measuring a located body."""
+    hulls = [leaf for g in gauges.values() for leaf, _ in leaves(g) if leaf.kind == "hull"]
+    loops = [(leaf.P @ vertices) @ plane_basis(leaf.normal).T for leaf in hulls]
+    perimeter = dict(zip(map(id, hulls), hull_perimeters(loops).tolist() if loops else []))
+
+    def value(g: Gauge) -> float:
+        if g.parts:
+            return float(np.mean([value(part) for part in g.parts]))
+        if g.kind == "hull":
+            return perimeter[id(g)] * 1000.0
+        return g.evaluate(vertices)
+
+    return {k: value(g) for k, g in gauges.items()}
 
 
 def both_sides(key: str, left: Gauge, right: Gauge) -> Gauge:

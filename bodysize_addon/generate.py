@@ -250,6 +250,7 @@ class Generator:
         """(vertices on the floor, measured {key: mm}, tapes {key: Gauge}) of (26,) mm inputs decoded
         and scaled, or None if degenerate.  start: the decoder's ``last_rotations`` of a nearby
         body to start its rotation solve from (:meth:`.decoding.Decoder.decode`)."""
+        from .gauges import evaluate_all
         from .measure import locate
         from .meshio import check_vertices
 
@@ -257,7 +258,7 @@ class Generator:
             v = place_on_floor(scale * self.decoder.decode(self.shape.code(values), start=start))
             check_vertices(v, "decoded body", upright=False)
             gauges = locate(v, upright=False)
-            m = {k: g.evaluate(v) for k, g in gauges.items()}
+            m = evaluate_all(gauges, v)
         except (BodysizeError, np.linalg.LinAlgError, FloatingPointError):
             return None
         if not all(np.isfinite(x) and x > 0 for x in m.values()):

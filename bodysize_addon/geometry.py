@@ -54,6 +54,63 @@ def hull_perimeter(points: np.ndarray, normal: np.ndarray) -> float:
     return convex_hull(points @ plane_basis(normal).T).area
 
 
+# radians: directions this close seen from a point are one (collinear points on a hull side)
+COLLINEAR = 1e-12
+# larger sets go to Qhull: the pairwise array grows as n^2 (a limb loop has ~20 points, a torso one 50-80)
+SMALL_SET = 40
+
+
+def hull_perimeters(loops: list[np.ndarray], what: str = "a measurement section is degenerate") -> np.ndarray:
+    """(L,) metres: the convex-hull perimeter of each of L small 2-D point sets (m_i, 2), at once.
+
+    Seen from a hull vertex every other point lies within less than half a turn (seen
+    from any other point, they surround it), and its counter-clockwise successor on the
+    hull is the most clockwise of them (the farthest, when several line up).  Both are
+    read off the directions between all pairs of points: one (L, n, n) array for all
+    sets (n the largest m_i) instead of a Qhull call each; the 48 loops of a body's limb
+    sweeps (~20 points each) cost a fraction of their Qhull calls.  Directions are
+    measured from the one towards the set's centroid, so no angle wraps.  Sets with
+    coincident points or fewer than three hull vertices go to :func:`convex_hull` (which
+    raises for degenerate ones), and so do sets of more than ``SMALL_SET`` points.
+    """
+    counts = np.array([len(q) for q in loops])
+    out = np.empty(len(loops))
+    small = np.flatnonzero(counts <= SMALL_SET)
+    if len(small):
+        out[small] = _hull_perimeters([loops[i] for i in small], counts[small], what)
+    for i in np.flatnonzero(counts > SMALL_SET):
+        out[i] = convex_hull(loops[i], what).area
+    return out
+
+
+def _hull_perimeters(loops: list[np.ndarray], counts: np.ndarray, what: str) -> np.ndarray:
+    """:func:`hull_perimeters` of sets of at most ``SMALL_SET`` points."""
+    n = int(counts.max())
+    inside = np.arange(n) < counts[:, None]  # (L, n)
+    pts = np.zeros((len(loops), n, 2))
+    pts[inside] = np.concatenate(loops)
+    centroid = (pts.sum(axis=1) / counts[:, None])[:, None, :]
+    d = pts[:, None, :, :] - pts[:, :, None, :]  # (L, i, k, 2): p_k - p_i
+    ref = centroid - pts  # (L, i, 2)
+    # angle of p_k - p_i from the direction i -> centroid, in (-pi, pi]
+    ang = np.arctan2(
+        ref[:, :, None, 0] * d[..., 1] - ref[:, :, None, 1] * d[..., 0],
+        ref[:, :, None, 0] * d[..., 0] + ref[:, :, None, 1] * d[..., 1],
+    )
+    dist = np.hypot(d[..., 0], d[..., 1])
+    other = inside[:, :, None] & inside[:, None, :] & ~np.eye(n, dtype=bool)
+    lo = np.where(other, ang, np.inf).min(axis=2)
+    hi = np.where(other, ang, -np.inf).max(axis=2)
+    vertex = inside & (hi - lo < np.pi - COLLINEAR)
+    succ = np.argmax(np.where(other & (ang <= lo[..., None] + COLLINEAR), dist, -1.0), axis=2)
+    side = np.take_along_axis(dist, succ[..., None], axis=2)[..., 0]
+    out = np.where(vertex, side, 0.0).sum(axis=1)
+    odd = (other & (dist == 0.0)).any(axis=(1, 2)) | (vertex.sum(axis=1) < 3)
+    for i in np.flatnonzero(odd):
+        out[i] = convex_hull(loops[i], what).area
+    return out
+
+
 def back_tape(q: np.ndarray) -> np.ndarray:
     """Indices of the profile points q (m, 2: posterior, up; first = top, last = bottom) a tape touches.
 
@@ -191,6 +248,27 @@ class Section:
         cnt = np.bincount(self.comp, minlength=self.n_comp)
         cen = np.stack([np.bincount(self.comp, p[:, i], self.n_comp) for i in range(3)], axis=1) / cnt[:, None]
         return self.comp == np.argmin(np.linalg.norm(cen - centre, axis=1))
+
+
+def nearest_loops(v: np.ndarray, secs: list[Section], centres: list[np.ndarray]) -> list[np.ndarray]:
+    """Per section, the selection of its loop whose centroid is nearest its centre (limb axis point).
+
+    The same as :meth:`Section.pick_nearest` on each, with one pass over all crossings."""
+    if any(s.n_comp == 0 for s in secs):
+        raise BodysizeError("a limb measurement plane misses the limb")
+    first = np.cumsum([0] + [s.n_comp for s in secs])
+    comp = np.concatenate([s.comp for s in secs]) + np.repeat(first[:-1], [len(s.t) for s in secs])
+    edges = np.concatenate([s.edges for s in secs])
+    t = np.concatenate([s.t for s in secs])[:, None]
+    p = (1.0 - t) * v[edges[:, 0]] + t * v[edges[:, 1]]
+    n = first[-1]
+    cnt = np.bincount(comp, minlength=n)
+    cen = np.stack([np.bincount(comp, p[:, i], n) for i in range(3)], axis=1) / cnt[:, None]
+    of = np.repeat(np.arange(len(secs)), np.diff(first))
+    dist = np.linalg.norm(cen - np.repeat(np.asarray(centres), np.diff(first), axis=0), axis=1)
+    order = np.lexsort((dist, of))  # stable: ties go to the lower label, as argmin
+    best = order[first[:-1]] - first[:-1]
+    return [s.comp == b for s, b in zip(secs, best)]
 
 
 def loop_order(sec: Section, select: np.ndarray, mesh: Mesh) -> np.ndarray:

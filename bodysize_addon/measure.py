@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .definitions import get_measurer
-from .gauges import KINDS, Gauge
+from .gauges import KINDS, Gauge, evaluate_all
 from .meshio import check_vertices
 
 __all__ = ["KINDS", "Contour", "Gauge", "locate", "measure", "measure_with_contours"]
@@ -50,13 +50,13 @@ def locate(vertices, *, upright: bool = True) -> dict:
 def measure(vertices, *, upright: bool = True) -> dict[str, float]:
     """The 26 measurements in millimetres, ``keys.KEYS`` order; vertices (13380, 3) metres."""
     v = check_vertices(vertices, "body", upright=upright)
-    return {k: g.evaluate(v) for k, g in get_measurer().locate(v).items()}
+    return evaluate_all(get_measurer().locate(v), v)
 
 
 def measure_with_contours(vertices, *, upright: bool = True) -> tuple[dict[str, float], dict[str, Contour]]:
     """(values mm, {key: Contour}) with contours in the input's own frame (metres); ``upright`` as in :func:`locate`."""
     v = check_vertices(vertices, "body", upright=upright)
     gauges = get_measurer().locate(v)
-    values = {k: g.evaluate(v) for k, g in gauges.items()}
+    values = evaluate_all(gauges, v)
     contours = {k: Contour(k, g.closed, g.polylines(v)) for k, g in gauges.items()}
     return values, contours

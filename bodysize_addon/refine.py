@@ -50,6 +50,7 @@ from scipy.sparse.linalg import splu
 from .definitions import get_measurer
 from .errors import BodysizeError
 from .gauges import (
+    evaluate_all,
     floored_height_value_grad,
     height_value_grad,
     hull_order,
@@ -726,7 +727,7 @@ def _solve_reduced(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, 
             stats["locate_s"] += time.perf_counter() - t0
             # every tape's value, once: the check's and the caller's choice of the best body
             try:
-                values = {k: g.evaluate(x) for k, g in located.items()}
+                values = evaluate_all(located, x)
             except _BODY_FAILURES:  # a tape not refined here degenerated: the caller skips this body
                 values = None
             if tried is not None:
@@ -917,7 +918,7 @@ def refine(
         if not np.all(np.isfinite(band)) or np.any(band < 0):
             raise BodysizeError("refinement slack must be finite and >= 0 mm")
     all_gauges = locate(x0, upright=False) if gauges is None else gauges
-    start_values = {k: g.evaluate(x0) for k, g in all_gauges.items()}
+    start_values = evaluate_all(all_gauges, x0)
     if mass is not None:
         start_values[WEIGHT_KEY] = mass["density"] * body_volume(x0)
     if not keys and mass is None:
@@ -961,7 +962,7 @@ def refine(
         d_i, located_i, values_i = tried[i]
         x_i = x0 + 1e-3 * d_i
         try:
-            values_i = dict(values_i) if values_i is not None else {k: g.evaluate(x_i) for k, g in located_i.items()}
+            values_i = dict(values_i) if values_i is not None else evaluate_all(located_i, x_i)
             if mass is not None:
                 values_i[WEIGHT_KEY] = mass["density"] * body_volume(x_i)
         except _BODY_FAILURES as exc:  # a tape's loop degenerated

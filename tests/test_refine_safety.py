@@ -74,15 +74,16 @@ def test_a_body_whose_tape_degenerates_is_skipped_for_the_best_round(body, targe
     # BodysizeError: the solution's tapes located, but one loop was too small to measure.
     good = 1e3 * (refine(body, targets) - body)
 
-    class Degenerate:
-        def evaluate(self, vertices):
-            raise BodysizeError("a measurement section is degenerate (too few points for a tape loop)")
+    from bodysize_addon.gauges import Gauge, vertex_rows
+
+    def degenerate(key):  # a girth whose loop has two points: no tape goes round it
+        return Gauge(key, "hull", vertex_rows([0, 1]), normal=np.array([0.0, 0.0, 1.0]))
 
     def degenerates(x0, keys, gauges, t, sw, refiner, max_rounds, tol_mm, stats, band, mass=None, tried=None):
         from bodysize_addon.measure import locate
 
         tried.append((good, locate(x0 + 1e-3 * good, upright=False), None))  # values: not taken
-        return _worse(x0), gauges, {k: Degenerate() for k in KEYS}
+        return _worse(x0), gauges, {k: degenerate(k) for k in KEYS}
 
     monkeypatch.setattr(refine_mod, "_solve_reduced", degenerates)
     info = {}
