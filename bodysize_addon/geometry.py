@@ -89,7 +89,7 @@ def _hull_perimeters(loops: list[np.ndarray], counts: np.ndarray, what: str) -> 
     inside = np.arange(n) < counts[:, None]  # (L, n)
     pts = np.zeros((len(loops), n, 2))
     pts[inside] = np.concatenate(loops)
-    centroid = (pts.sum(axis=1) / counts[:, None])[:, None, :]
+    centroid = (pts.sum(axis=1) / np.maximum(counts, 1)[:, None])[:, None, :]  # an empty set goes to Qhull below
     d = pts[:, None, :, :] - pts[:, :, None, :]  # (L, i, k, 2): p_k - p_i
     ref = centroid - pts  # (L, i, 2)
     # angle of p_k - p_i from the direction i -> centroid, in (-pi, pi]

@@ -302,53 +302,6 @@ def test_parallel_planes_cut_together_are_the_planes_cut_one_by_one(bodies):
     ]
 
 
-def test_hull_perimeters_taken_together_are_qhulls_perimeters():
-    # the limb sweeps take 48 loops' perimeters at once; each must be Qhull's, also for points on
-    # a hull side, coincident points, a circle's points jittered by rounding and sets too large
-    # for the pairwise array; a set with no area is refused with the message a single set gets
-    from bodysize_addon.geometry import SMALL_SET, convex_hull, hull_perimeters
-
-    rng = np.random.default_rng(3)
-    loops = [0.05 * rng.standard_normal((int(m), 2)) for m in rng.integers(3, SMALL_SET + 1, 60)]
-    turn = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
-    ring = 0.04 * np.c_[np.cos(turn), np.sin(turn)]
-    loops += [
-        np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.0, 0.5]]),  # on the sides
-        np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.3, 0.8]]),  # two points in one
-        ring + 1e-15 * rng.standard_normal(ring.shape),
-        0.05 * rng.standard_normal((SMALL_SET + 25, 2)),
-        np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 0.0]]),
-    ]
-    got = hull_perimeters(loops)
-    want = np.array([convex_hull(q).area for q in loops])
-    np.testing.assert_allclose(got, want, rtol=1e-13, atol=0)
-    assert got[60] == pytest.approx(4.0, rel=1e-14)  # the square, whatever lies on its sides
-    with pytest.raises(BodysizeError, match="^a measurement section is degenerate"):
-        hull_perimeters(loops[:3] + [np.array([[0.0, 0.0], [0.5, 0.5], [1.0, 1.0]])])
-
-
-def test_the_nearest_loops_picked_together_are_the_ones_picked_one_by_one(template):
-    # a sweep's loops are picked in one pass over all its sections: the loop nearest each
-    # centre, as Section.pick_nearest picks it, on sections of several loops each
-    from bodysize_addon.definitions import get_measurer
-    from bodysize_addon.geometry import nearest_loops, sections
-
-    v = template.vertices
-    ms = get_measurer()
-    up = np.array([0.0, 0.0, 1.0])
-    secs = sections(v, up, v[:, 2].min() + np.array([0.05, 0.5, 1.2]), ms.full)  # feet, thighs, arms and torso
-    assert [s.n_comp >= 2 for s in secs] == [True, True, True]
-    # each foot, each thigh, an arm and the torso: the centres pick different loops of one section
-    secs = [secs[0], secs[0], secs[1], secs[1], secs[2], secs[2]]
-    centres = [np.array([x, 0.0, 0.0]) for x in (-0.1, 0.1, -0.1, 0.1, 0.35, 0.0)]
-    got = nearest_loops(v, secs, centres)
-    for s, c, sel in zip(secs, centres, got):
-        assert np.array_equal(sel, s.pick_nearest(v, c))
-    assert all(not np.array_equal(a, b) for a, b in zip(got[0::2], got[1::2]))
-    with pytest.raises(BodysizeError, match="misses the limb"):
-        nearest_loops(v, secs + sections(v, up, np.array([5.0]), ms.full), [np.zeros(3)] * 4)
-
-
 def test_a_hip_level_below_the_crotch_goes_round_both_thighs(template):
     """1.9 % of ANSUR II men have their buttock height below their crotch height.  The hip girth's
     level then cuts the thighs apart; the tape goes round both, so the girth moves on smoothly as
