@@ -111,8 +111,9 @@ template: venv
 	$(PY) -m bodysize_addon template --out assets/template.npz
 
 # --- Blender extension (docs/batch.md) ------------------------------------------
-# The scipy wheels bundled in the extension are the `wheels = [...]` list of
-# blender_manifest.toml (scipy + Python tag + platform tag in each file name);
+# The wheels bundled in the extension are the `wheels = [...]` list of
+# blender_manifest.toml (scipy + Python tag + platform tag in each file name, and
+# the pure-Python threadpoolctl);
 # `make wheels` downloads the missing ones into wheels/ (git-ignored).
 # Blender's own packaging tool, shipped in the bpy wheel (resolved when used).
 BLENDER_EXT = $(lastword $(sort $(wildcard $(VENV)/lib/python3.11/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py)))
@@ -126,9 +127,13 @@ wheels: $(VENV)/.installed
 	  [ -f "$$file" ] && continue; \
 	  set -- $$(basename "$$file" .whl | tr '-' ' '); \
 	  echo "downloading $$file"; \
-	  $(PY) -m pip download --quiet --only-binary=:all: --no-deps --implementation cp \
-	    --python-version "$$(echo $$3 | sed 's/^cp3/3./')" --abi "$$4" --platform "$${5%%.*}" \
-	    --dest wheels "$$1==$$2" || exit 1; \
+	  if [ "$$4" = none ]; then \
+	    $(PY) -m pip download --quiet --only-binary=:all: --no-deps --dest wheels "$$1==$$2" || exit 1; \
+	  else \
+	    $(PY) -m pip download --quiet --only-binary=:all: --no-deps --implementation cp \
+	      --python-version "$$(echo $$3 | sed 's/^cp3/3./')" --abi "$$4" --platform "$${5%%.*}" \
+	      --dest wheels "$$1==$$2" || exit 1; \
+	  fi; \
 	  [ -f "$$file" ] || { echo "pip did not produce $$file (check the name in blender_manifest.toml)"; exit 1; }; \
 	done
 

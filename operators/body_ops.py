@@ -13,7 +13,7 @@ from bpy.props import BoolProperty, EnumProperty, StringProperty
 from .. import properties
 from ..bodysize_addon.errors import BodysizeError
 from ..bodysize_addon.keys import GROUPS, KEYS, SEXES, check_value
-from ..services import body_object, session, update
+from ..services import blas, body_object, session, update
 from ..services.generate import generate_body
 from ..services.rig_object import RIG_ITEMS
 from ..services.summary import generate_message
@@ -81,11 +81,12 @@ class BODYSIZE_OT_measure_selected(bpy.types.Operator):
             return {"CANCELLED"}
         try:
             v = body_object.world_vertices(obj)
-            if body_object.PROP in obj:
-                # bodysize's own body: Z up by construction; a short body's arm span may exceed its height
-                values = measure(v, upright=False)
-            else:  # a user's mesh: metres-sized and standing (the unit is named otherwise)
-                values = check_measured(measure(check_body_vertices(v, obj.name)), obj.name)
+            with blas.one_thread():
+                if body_object.PROP in obj:
+                    # bodysize's own body: Z up by construction; a short body's arm span may exceed its height
+                    values = measure(v, upright=False)
+                else:  # a user's mesh: metres-sized and standing (the unit is named otherwise)
+                    values = check_measured(measure(check_body_vertices(v, obj.name)), obj.name)
         except BodysizeError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}

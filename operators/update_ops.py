@@ -13,7 +13,7 @@ from bpy.props import BoolProperty, StringProperty
 
 from .. import properties
 from ..bodysize_addon.errors import BodysizeError
-from ..services import body_object, live, session, update
+from ..services import blas, body_object, live, session, update
 from ..services.summary import generate_message
 
 
@@ -81,7 +81,8 @@ class BODYSIZE_OT_add_shape_key(bpy.types.Operator):
         s = context.scene.bodysize
         given = properties.locked_values(s)
         try:
-            body = session.generator(context, s.sex).generate(given, refine=self.refine)
+            with blas.one_thread():
+                body = session.generator(context, s.sex).generate(given, refine=self.refine)
             stored = obj.get(body_object.PROP)
             stored = stored.to_dict() if hasattr(stored, "to_dict") else {}
             if "target" in stored:  # {key: mm}, and the stored weight (kg) when the body was weighed

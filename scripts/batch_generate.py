@@ -137,6 +137,7 @@ def run(args: argparse.Namespace) -> int:
     settings_io = import_module(f"{PACKAGE}.services.settings_io")
     body_object = import_module(f"{PACKAGE}.services.body_object")
     services_generate = import_module(f"{PACKAGE}.services.generate")
+    blas = import_module(f"{PACKAGE}.services.blas")
     export = import_module(f"{PACKAGE}.services.export")
     error_type = errors_mod.BodysizeError
 
@@ -184,7 +185,8 @@ def run(args: argparse.Namespace) -> int:
             except Exception as ex:
                 setup_errors[sex] = ex
                 raise
-            body = batch_mod.make_body(sex, ident, given, refine=not args.no_refine, seed=args.seed)
+            with blas.one_thread():  # Blender's numpy is loaded with a thread per core
+                body = batch_mod.make_body(sex, ident, given, refine=not args.no_refine, seed=args.seed)
             obj = services_generate.add_body(
                 bpy.context.scene.collection, body, name=name, sex=sex, rig=args.rig, select=False
             )

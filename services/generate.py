@@ -13,6 +13,7 @@ from __future__ import annotations
 import bpy
 
 from . import body_object, rig_object, session
+from .blas import single_threaded
 
 
 def add_body(
@@ -49,6 +50,7 @@ def add_body(
     return obj
 
 
+@single_threaded
 def generate_body(context, sex: str, given: dict, *, refine: bool = True, rig: str = "default", name: str = "Body"):
     """(object, GeneratedBody): the panel's Generate for ``given`` ({key: mm}) at the 3D cursor.
 

@@ -32,6 +32,7 @@ import bpy
 
 from ..bodysize_addon.errors import BodysizeError
 from . import body_object, session, update
+from .blas import single_threaded
 
 SETTLE_S = 0.4  # s of stillness before the measurement set and tape lines are brought up to date
 
@@ -89,6 +90,7 @@ def flush() -> dict | None:
     return None if error else dict(last_timings)
 
 
+@single_threaded
 def _reshape(req) -> str | None:
     """The live reshape of one request; returns None or the error message (the object is then unchanged)."""
     obj = bpy.data.objects.get(req["name"])
@@ -135,6 +137,7 @@ def _settle_tick():
     return None
 
 
+@single_threaded
 def settle_now() -> bool:
     """Bring the last live-reshaped body's measurement set and tape lines up to date now; False if none waits."""
     if bpy.app.timers.is_registered(_settle_tick):

@@ -51,6 +51,7 @@ from ..bodysize_addon.keys import KEYS
 from ..bodysize_addon.rig import bone_positions, load_rig
 from ..bodysize_addon.template import N_QUADS, N_VERTICES, load_template
 from . import body_object, rig_object, session
+from .blas import single_threaded
 
 EDITABLE_MODES = ("OBJECT", "POSE")  # modes in which an update may run (mesh data is current)
 _loops: list = []  # the template's loop vertex indices (4 * 13378,), int32, built once
@@ -344,6 +345,7 @@ def reshape(obj, vertices: np.ndarray, *, rig: bool = True, tapes: bool = True) 
     return p
 
 
+@single_threaded
 def update_body(context, obj, sex: str, given: dict, *, refine: bool = True):
     """Regenerate ``obj`` in place from ``given`` ({key: mm}) as Generate would; returns the GeneratedBody.
 

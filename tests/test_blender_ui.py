@@ -520,6 +520,34 @@ def test_training_operator(ext, settings, tmp_path):
         prefs.female_model = "DEFAULT"
 
 
+def test_generate_makes_its_body_with_one_blas_thread(ext, settings, monkeypatch):
+    """Blender's numpy is loaded with a BLAS thread per core; two threads double a body's CPU.
+    Generate holds numpy's and scipy's pools at one thread while the core makes the body, and
+    gives them back afterwards (services/blas.py)."""
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    from bodysize_ext.bodysize_addon.generate import Generator
+
+    def pools():
+        return [p["num_threads"] for p in threadpoolctl.threadpool_info() if p["user_api"] == "blas"]
+
+    seen = []
+    real = Generator.generate
+
+    def recording(self, *args, **kwargs):
+        seen.append(pools())
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(Generator, "generate", recording)
+    before = pools()
+    set_inputs(settings, GIVEN)
+    assert bpy.ops.bodysize.generate(refine=False, rig="none", name="OneThread") == {"FINISHED"}
+    made = bpy.context.active_object
+    assert made.name.startswith("OneThread")
+    assert len(seen) == 1 and len(seen[0]) == 2 and set(seen[0]) == {1}, seen
+    assert pools() == before
+    bpy.data.objects.remove(made)
+
+
 def test_generate_rig_choice(ext, settings, body):
     """rig="none" gives a bare mesh; "game_engine" its 53 bones (the Generate default, "default", is in test_generated_object)."""
     set_inputs(settings, GIVEN)

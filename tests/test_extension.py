@@ -76,7 +76,7 @@ def _wheels_for(tool, platform: str) -> list[str]:
         w
         for w in wheels
         if tool.blender_platform_compatible_with_wheel_platform_from_filepath(platform, w)
-        and Path(w).name.split("-")[2] == tag
+        and Path(w).name.split("-")[2] in (tag, "py3")
     ]
 
 
@@ -87,26 +87,11 @@ def _ensure_wheel(rel: str) -> Path:
         return path
     name, version, py, abi, plat = path.name[: -len(".whl")].split("-")
     WHEELS.mkdir(exist_ok=True)
-    cmd = [
-        sys.executable,
-        "-m",
-        "pip",
-        "download",
-        "--quiet",
-        "--only-binary=:all:",
-        "--no-deps",
-        "--implementation",
-        "cp",
-        "--python-version",
-        f"{py[2]}.{py[3:]}",
-        "--abi",
-        abi,
-        "--platform",
-        plat.split(".")[0],
-        "--dest",
-        str(WHEELS),
-        f"{name}=={version}",
-    ]
+    cmd = [sys.executable, "-m", "pip", "download", "--quiet", "--only-binary=:all:", "--no-deps"]
+    if abi != "none":  # a pure-Python wheel (threadpoolctl) fits every platform
+        cmd += ["--implementation", "cp", "--python-version", f"{py[2]}.{py[3:]}", "--abi", abi]
+        cmd += ["--platform", plat.split(".")[0]]
+    cmd += ["--dest", str(WHEELS), f"{name}=={version}"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     if proc.returncode != 0 or not path.is_file():
         pytest.fail(
@@ -128,7 +113,9 @@ def test_manifest_wheels_and_platforms_agree():
     platforms = manifest["platforms"]
     assert sorted(platforms) == ["linux-x64", "macos-arm64", "macos-x64", "windows-x64"]
     names = [Path(w).name for w in manifest["wheels"]]
-    assert all(n.startswith("scipy-") for n in names)  # numpy comes with Blender
+    # numpy comes with Blender; scipy per platform and Python, threadpoolctl (pure Python) for all
+    assert [n for n in names if not n.startswith("scipy-")] == ["threadpoolctl-3.6.0-py3-none-any.whl"]
+    names = [n for n in names if n.startswith("scipy-")]
     for platform in platforms:
         for py in ("cp311", "cp313"):
             hits = [
@@ -176,7 +163,7 @@ def built_zip(tmp_path_factory):
             pytest.fail("default shape models missing: run `make model`", pytrace=False)
     tool, platform = _tool_and_platform()
     wheels = _wheels_for(tool, platform)
-    assert wheels, f"no scipy wheel in the manifest for {platform} / Python {sys.version_info[:2]}"
+    assert len(wheels) == 2, f"not one scipy wheel and threadpoolctl for {platform} / Python {sys.version_info[:2]}"
     for w in wheels:
         _ensure_wheel(w)
 
@@ -314,6 +301,18 @@ INSTALL = textwrap.dedent("""
         out["user_dir"] = bpy.utils.extension_path_user(mod_name, create=True)
     import scipy
     out["scipy"] = scipy.__file__
+    import threadpoolctl
+    out["threadpoolctl"] = threadpoolctl.__file__
+    if mod is not None:
+        # the pools while the add-on makes a body, and after it
+        import importlib
+        one_thread = importlib.import_module(mod_name + ".services.blas").one_thread
+        def pools():
+            return [p["num_threads"] for p in threadpoolctl.threadpool_info() if p["user_api"] == "blas"]
+        out["blas_before"] = pools()
+        with one_thread():
+            out["blas_inside"] = pools()
+        out["blas_after"] = pools()
     if phase == "install":
         bpy.ops.wm.save_userpref()
     else:
@@ -377,5 +376,12 @@ def test_enabled_on_next_start_with_bundled_scipy(installed, built_zip):
     assert res["enabled"], res
     assert set(REQUIRED_OPERATORS) <= set(res["registered"]), res
     assert Path(res["scipy"]).is_relative_to(user / "extensions" / ".local"), res["scipy"]
+    # and threadpoolctl: while the add-on makes a body, numpy's and scipy's BLAS run one thread;
+    # afterwards they are back at a thread per core
+    assert Path(res["threadpoolctl"]).is_relative_to(user / "extensions" / ".local"), res["threadpoolctl"]
+    assert len(res["blas_inside"]) == 2 and set(res["blas_inside"]) == {1}, res
+    assert res["blas_after"] == res["blas_before"], res
+    if "OPENBLAS_NUM_THREADS" not in os.environ and "OMP_NUM_THREADS" not in os.environ:
+        assert res["blas_before"] == [os.cpu_count()] * 2, res
     assert res["enabled_after_disable"] is False
     assert res["registered_after_disable"] == []
