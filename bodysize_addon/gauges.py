@@ -21,7 +21,7 @@ import numpy as np
 from scipy import sparse
 
 from .errors import BodysizeError
-from .geometry import convex_hull, hull_perimeter, hull_perimeters, plane_basis
+from .geometry import convex_hull, cross3, hull_perimeter, hull_perimeters, plane_basis
 from .template import N_VERTICES
 
 KINDS = ("height", "distance", "polyline", "hull", "breadth")
@@ -115,7 +115,7 @@ class Gauge:
     def evaluate(self, vertices: np.ndarray) -> float:
         """The measurement in millimetres for (13380, 3) vertices in metres."""
         if self.parts:
-            return float(np.mean([g.evaluate(vertices) for g in self.parts]))
+            return _mean([g.evaluate(vertices) for g in self.parts])
         p = self.P @ vertices
         if self.kind == "height":
             return float(p[0, 2] - p[1:, 2].min()) * 1000.0
@@ -155,6 +155,12 @@ class Gauge:
         return (self.points(vertices),)
 
 
+def _mean(values: list[float]) -> float:
+    """np.mean of a left/right pair's values, without its ~50 us a call (the same sum and
+    division: numpy adds fewer than eight numbers in order)."""
+    return sum(values) / len(values)
+
+
 def evaluate_all(gauges: dict, vertices: np.ndarray) -> dict:
     """{key: mm} of ``Gauge.evaluate`` for every gauge of ``gauges`` {key: Gauge}, on (13380, 3) metres.
 
@@ -166,7 +172,7 @@ def evaluate_all(gauges: dict, vertices: np.ndarray) -> dict:
 
     def value(g: Gauge) -> float:
         if g.parts:
-            return float(np.mean([value(part) for part in g.parts]))
+            return _mean([value(part) for part in g.parts])
         if g.kind == "hull":
             return perimeter[id(g)] * 1000.0
         return g.evaluate(vertices)
@@ -174,9 +180,13 @@ def evaluate_all(gauges: dict, vertices: np.ndarray) -> dict:
     return {k: value(g) for k, g in gauges.items()}
 
 
+# the P of every left/right mean: one shared empty matrix (a new one cost ~70 us, 11 a body)
+_NO_ROWS = sparse.csr_matrix((0, N_VERTICES))
+
+
 def both_sides(key: str, left: Gauge, right: Gauge) -> Gauge:
     """The mean of a left and a right gauge."""
-    return Gauge(key, left.kind, sparse.csr_matrix((0, N_VERTICES)), parts=(left, right))
+    return Gauge(key, left.kind, _NO_ROWS, parts=(left, right))
 
 
 def leaves(gauge: Gauge) -> list[tuple[Gauge, float]]:
@@ -244,7 +254,7 @@ def hull_order(q: np.ndarray, guess: np.ndarray | None = None) -> np.ndarray:
     """
     if guess is not None and len(guess) >= 3:
         a = q[guess]
-        e = np.roll(a, -1, axis=0) - a
+        e = np.concatenate((a[1:], a[:1])) - a  # to the next vertex (np.roll costs 10 x on ~15 rows)
         # (hull edge, point) cross products: >= 0 on or left of the edge
         side = e[:, :1] * (q[:, 1] - a[:, 1:2]) - e[:, 1:] * (q[:, 0] - a[:, :1])
         if side.min() >= -1e-14:  # m^2: a point 1e-13 m outside a 0.1 m edge changes nothing
@@ -265,12 +275,12 @@ def hull_value_grad_2d(q: np.ndarray, h: np.ndarray, basis: np.ndarray) -> tuple
     """
     G = np.zeros((len(q), 3))
     qh = q[h]
-    to_next = qh - np.roll(qh, -1, axis=0)
+    to_next = qh - np.concatenate((qh[1:], qh[:1]))  # not np.roll: ~10 x its cost on a hull's rows
     lengths = np.sqrt(np.einsum("ij,ij->i", to_next, to_next))
     # (two hull vertices can coincide: sliding points clamped to the end both their edges share)
     u_next = to_next / np.where(lengths > 0.0, lengths, 1.0)[:, None]
     # unit vectors from both neighbours
-    G[h] = (u_next - np.roll(u_next, 1, axis=0)) @ basis
+    G[h] = (u_next - np.concatenate((u_next[-1:], u_next[:-1]))) @ basis
     return float(lengths.sum()) * 1000.0, G
 
 
@@ -306,7 +316,7 @@ def slide_value_grad(
         n, nu = plane.normal, None
     else:
         span = p[2 * k + j] - pa  # toward - anchor
-        u = np.cross(plane.axis, span)
+        u = cross3(plane.axis, span)
         nu = float(np.linalg.norm(u))
         n = u / nu
     g = e @ n
@@ -355,7 +365,7 @@ def slide_value_grad(
     if plane.toward is not None:
         # through the normal: n = u / |u|, u = axis x (toward - anchor)
         g_n = sg @ (pa - c)
-        g_w = np.cross((g_n - n * (n @ g_n)) / nu, plane.axis)
+        g_w = cross3((g_n - n * (n @ g_n)) / nu, plane.axis)
         if plane.cut is not None:
             g_w = g_w + g_width
             g_anchor = g_anchor + g_lines

@@ -41,6 +41,13 @@ def plane_basis(normal: np.ndarray) -> np.ndarray:
     return np.array([[ux, uy, uz], [ny * uz - nz * uy, nz * ux - nx * uz, nx * uy - ny * ux]])
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(3,) a x b of two 3-vectors: np.cross's arithmetic without its ~80 us of argument handling."""
+    ax, ay, az = (float(c) for c in a)
+    bx, by, bz = (float(c) for c in b)
+    return np.array([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx])
+
+
 def convex_hull(points2d: np.ndarray, what: str = "a measurement section is degenerate"):
     """scipy ConvexHull of (m, 2) points (``.vertices`` counter-clockwise, ``.area`` the perimeter)."""
     try:
@@ -372,7 +379,7 @@ def plane_sections(v: np.ndarray, groups: list) -> list[list[Section]]:
         level, quad = np.nonzero((word != 0) & (word != 0x01010101))
         corner = corner[level, quad]
         # quad side k joins corners k and k+1; the plane crosses it where their signs differ
-        crosses.append(corner != np.roll(corner, -1, axis=1))
+        crosses.append(corner != corner[:, [1, 2, 3, 0]])
         qes.append(mesh.quad_edges[quad] + ((base + level) * n_edges)[:, None])
         per_group.append((d, mesh, base, len(offsets)))
         base += len(offsets)
