@@ -25,6 +25,7 @@ from .geometry import (
     Section,
     align_about_z,
     back_tape,
+    cross3,
     cut_polygon,
     hull_perimeters,
     loop_order,
@@ -242,7 +243,7 @@ class Body:
         """
         v = self.v
         pf, pb = v[front], v[back]
-        n = np.cross(X_AXIS, pb - pf)
+        n = cross3(X_AXIS, pb - pf)
         n = n / np.linalg.norm(n) * np.sign(n[2])
         cut_mesh = self.ms.parts.get(mesh) or self.ms.full
         sec = self.ms.section(v, n, pf, cut_mesh)
@@ -351,6 +352,34 @@ class Body:
 
         return both_sides(key, one("L"), one("R"))
 
+    # -- the horizontal sections, all cut in one pass ------------------------------------
+    @cached_property
+    def level_cuts(self) -> dict:
+        """{name: [Section]}: every horizontal section of the definitions, cut together
+        (:func:`.geometry.plane_sections`; each is the section its plane alone gives).
+
+        "chest" (whole body), "torso" (the torso part at the waist, hip and ``hip_sweep``
+        levels, in that order), "thigh.L" / "thigh.R" (the leg parts).  Their levels are
+        landmark heights, all known once the body is aligned."""
+        z, V = self.z, self.V
+        ms = self.ms
+        torso = np.r_[z[V["omphalion"]], z[self.buttock], self.hip_sweep]
+        thigh = np.array([z[self.floor] + THIGH_LEVEL * (z[self.crotch] - z[self.floor])])
+        groups = {
+            "chest": (Z_AXIS, np.array([0.5 * (z[V["nipple.L"]] + z[V["nipple.R"]])]), ms.full),
+            "torso": (Z_AXIS, torso, ms.parts["torso"]),
+            **{f"thigh.{s}": (Z_AXIS, thigh, ms.parts[f"leg.{s}"]) for s in SIDES},
+        }
+        return dict(zip(groups, plane_sections(self.v, list(groups.values()))))
+
+    @cached_property
+    def hip_sweep(self) -> np.ndarray:
+        """(N_SWEEP + 2,) heights (aligned frame, metres) of the hip breadth's sweep: from 1 % of the
+        stature above the crotch up to the hip-girth level."""
+        z = self.z
+        low = z[self.crotch] + 0.01 * (z[self.top] - z[self.floor])
+        return np.linspace(low, max(z[self.buttock], low), N_SWEEP + 2)
+
     # -- sections shared by a girth and a breadth ---------------------------------------
     @cached_property
     def chest(self) -> tuple[Section, np.ndarray]:
@@ -358,13 +387,14 @@ class Body:
         # splits into a front and a back arc at arm-labelled skin, and one arc alone is no chest
         # loop (its hull bridges the back with a chord: 150 mm short on a muscular fitted man).
         # Arm crossings are then dropped, so an arm touching the side never enters the tape.
-        z, V, m = self.z, self.V, self.ms.mask["chest"]
-        sec = self.ms.section(self.v, Z_AXIS, np.array([0.0, 0.0, 0.5 * (z[V["nipple.L"]] + z[V["nipple.R"]])]))
+        m = self.ms.mask["chest"]
+        sec = self.level_cuts["chest"][0]
         return sec, sec.pick_by_label(m) & m[sec.edges].any(axis=1)
 
     @cached_property
     def waist(self) -> tuple[Section, np.ndarray]:
-        return self.level(self.z[self.V["omphalion"]], self.ms.mask["torso"])
+        sec = self.level_cuts["torso"][0]
+        return sec, sec.pick_by_label(self.ms.mask["torso"])
 
     # each level section's Plane, through the landmarks whose height is its level (shared by a
     # girth and the breadth taken on the same section)
@@ -386,7 +416,9 @@ class Body:
         # the crotch (1.9 % of ANSUR II men have their buttock height below their crotch height) the
         # level cuts the thighs apart, and a tape there goes round both (one thigh alone read a
         # feedback body of a held-out man 348 mm short).  Above the crotch it is one loop anyway.
-        sec, _ = self.level(self.z[self.buttock], self.ms.mask["torso"])
+        sec = self.level_cuts["torso"][1]
+        if sec.n_comp == 0:
+            raise BodysizeError("a measurement plane misses the body")  # as the loop pick would
         return sec, np.ones(len(sec.t), dtype=bool)
 
 
@@ -487,13 +519,10 @@ def hip_girth(b: Body) -> Gauge:
 
 def thigh_girth(b: Body) -> Gauge:
     """Horizontal just below the gluteal fold (``THIGH_LEVEL`` of crotch height), both legs."""
-    z = b.z
-    thigh_z = z[b.floor] + THIGH_LEVEL * (z[b.crotch] - z[b.floor])
-
     anchor = (b.floor, b.crotch), (1.0 - THIGH_LEVEL, THIGH_LEVEL)
 
     def one(s):
-        sec = b.ms.section(b.v, Z_AXIS, np.array([0.0, 0.0, thigh_z]), b.ms.parts[f"leg.{s}"])
+        sec = b.level_cuts[f"thigh.{s}"][0]
         sel = sec.pick_by_label(b.ms.mask[f"leg.{s}"])
         return b.girth("thigh_girth", sec, sel, Z_AXIS, b.level_plane(sec, sel, anchor))
 
@@ -562,10 +591,11 @@ def hip_breadth(b: Body) -> Gauge:
     breadth, which a sweep reaching the waist level could never measure.
     """
     z = b.z
-    stature_m = z[b.top] - z[b.floor]
-    low = z[b.crotch] + 0.01 * stature_m
+    low = b.hip_sweep[0]
     best = None
-    for i, (sec, sel) in enumerate(b.levels(np.linspace(low, max(z[b.buttock], low), N_SWEEP + 2), b.ms.mask["torso"])):
+    mask = b.ms.mask["torso"]
+    for i, sec in enumerate(b.level_cuts["torso"][2:]):
+        sel = sec.pick_by_label(mask)
         px = sec.points(b.v, sel)[:, 0]
         width = px.max() - px.min()
         if best is None or width > best[0]:
