@@ -6,8 +6,10 @@ refinement (from 4 given measurements, and from all 26 of held-out ANSUR II
 people), and measuring a body; plus the time and peak memory of training one
 sex's default model (run as a child process, peak resident set from
 ``getrusage``).  The steps run with the BLAS thread pools numpy starts with (as
-in Blender); the 26-given bodies are also timed in a child process with one
-BLAS thread, as the command line's body commands run (:mod:`bodysize_addon.threads`).
+in a program that imports the core); the 26-given bodies are also timed in a child
+process with one BLAS thread, as the command line's body commands run
+(:mod:`bodysize_addon.threads`) and as the Blender add-on makes a body
+(``services/blas.py``).
 A benchmark that prints numbers, not a test.
 """
 
@@ -93,7 +95,7 @@ print(json.dumps({
 
 def _one_blas_thread_26(sex: str, n: int) -> dict:
     """Medians (ms) of ``generate`` on the first ``n`` held-out people, all 26 given, without and
-    with refinement, in a child process with one BLAS thread (the command line's body commands)."""
+    with refinement, in a child process with one BLAS thread (the command line's body commands, Blender's add-on)."""
     from bodysize_addon.threads import THREAD_ENV
 
     out = subprocess.run(
@@ -197,8 +199,8 @@ def run(repeats: int = 15, train: bool = True, out: Path = DOCS / "performance.m
         ("generate_refined_ms", "generate with refinement (4 given), ms"),
         ("generate_26_ms", "generate without refinement (26 given, held-out ANSUR II people), ms"),
         ("generate_26_refined_ms", "generate with refinement (26 given, held-out ANSUR II people), ms"),
-        ("generate_26_1t_ms", "the same without refinement, one BLAS thread (the command line), ms"),
-        ("generate_26_refined_1t_ms", "the same with refinement, one BLAS thread (the command line), ms"),
+        ("generate_26_1t_ms", "the same without refinement, one BLAS thread (command line, Blender), ms"),
+        ("generate_26_refined_1t_ms", "the same with refinement, one BLAS thread (command line, Blender), ms"),
         ("train_s", "train one sex ({train_bodies:,} bodies), s"),
         ("train_peak_mb", "train peak memory, MB"),
     ]
@@ -226,8 +228,9 @@ def run(repeats: int = 15, train: bool = True, out: Path = DOCS / "performance.m
         "training 1,000+ bodies of one sex <= 10 min within 8 GB; issue 9, on all 26 given of held-out",
         'people, <= 60 ms without and <= 300 ms with refinement. "generate" includes measuring the result',
         "for its report; without refinement it also includes the two measurement-feedback decodes.",
-        "The steps run with the BLAS thread pools numpy starts with, as in Blender; the command line's",
-        "generate, measure, predict and batch run with one thread (bodysize_addon/threads.py).",
+        "The steps run with the BLAS thread pools numpy starts with, as in a program importing the core;",
+        "the command line's generate, measure, predict and batch run with one thread",
+        "(bodysize_addon/threads.py), and so does the Blender add-on while it makes a body (services/blas.py).",
         "Where refinement time goes: docs/refinement.md.",
         "",
     ]

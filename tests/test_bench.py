@@ -22,7 +22,7 @@ def test_bench_times_every_step_and_keeps_the_hand_written_sections(tmp_path, an
         "measure 26 measurements",
         "generate without refinement (4 given)",
         "generate with refinement (26 given, held-out ANSUR II people)",
-        "the same with refinement, one BLAS thread (the command line)",
+        "the same with refinement, one BLAS thread (command line, Blender)",
     ):
         assert float(rows[step]) > 0, step
     # a refined body costs more than the plain shape-model body it starts from
