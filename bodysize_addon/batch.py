@@ -442,7 +442,8 @@ def run_chunk(settings: dict, tasks: list) -> dict:
 
     settings: {"format", "refine", "seed"}; tasks: [(row number, id, sex,
     {key: mm})].  Returns {"rows": [...], "pid", "host", "rss_mb", "models":
-    {sex: fingerprint}, "blas_threads"}; each row is {"row", "ok", "seconds",
+    {sex: fingerprint}, "blas_threads", "malloc_trim" (the worker's ``SLOW_WORKER_ENV`` or None)};
+    each row is {"row", "ok", "seconds",
     "miss" (worst given-value miss, mm, or None), "warnings", and "payload"
     (obj/ply bytes) or "npz" (arrays), or "error"}.  A row's exception is its
     error; the other rows go on.
@@ -486,6 +487,7 @@ def run_chunk(settings: dict, tasks: list) -> dict:
         "cpu_s": time.process_time(),
         "models": {s: models_fingerprint(s) for s in used},
         "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
+        "malloc_trim": os.environ.get(SLOW_WORKER_ENV),
     }
 
 
@@ -512,6 +514,23 @@ class LocalEngine:
 
     def close(self, cancel: bool = False):
         self.pool.shutdown(wait=not cancel, cancel_futures=cancel)
+
+
+# Dask's nanny starts workers with MALLOC_TRIM_THRESHOLD_=65536; setting it at all turns off
+# glibc's dynamic mmap threshold, so every numpy temporary over 128 KiB is mapped and unmapped
+# afresh (page faults), and a body took twice the CPU: a LocalCluster of 2 made unrefined bodies
+# no faster than one local worker (1.08 x; 2.02 x without it, scripts/bench_batch.py, docs/batch.md)
+SLOW_WORKER_ENV = "MALLOC_TRIM_THRESHOLD_"
+
+
+def dask_worker_environ() -> dict:
+    """Dask's ``distributed.nanny.pre-spawn-environ`` without ``SLOW_WORKER_ENV`` (its one-thread
+    BLAS settings kept): the environment bodysize's LocalCluster workers start with."""
+    import dask
+
+    env = dict(dask.config.get("distributed.nanny.pre-spawn-environ", default={}) or {})
+    env.pop(SLOW_WORKER_ENV, None)
+    return env
 
 
 class DaskEngine:
@@ -541,15 +560,18 @@ class DaskEngine:
                 raise BodysizeError(f"cannot reach the Dask scheduler at {scheduler}: {ex}") from None
             self.workers = max(1, sum(self.client.nthreads().values()))
         else:
+            import dask
+
             self._scratch = tempfile.mkdtemp(prefix="bodysize-dask-")
-            self.cluster = LocalCluster(
-                n_workers=workers,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                silence_logs=logging.ERROR,
-                local_directory=self._scratch,
-            )
+            with dask.config.set({"distributed.nanny.pre-spawn-environ": dask_worker_environ()}):
+                self.cluster = LocalCluster(
+                    n_workers=workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                    local_directory=self._scratch,
+                )
             self.client = Client(self.cluster)
             self.workers = workers
 
@@ -665,6 +687,7 @@ class BatchResult:
     worker_cpu_s: dict = field(default_factory=dict)  # (host, pid) -> CPU seconds used by the worker so far
     manifest: Path | None = None
     finished: list = field(default_factory=list)  # (seconds since start, rows) per finished task
+    slow_workers: set = field(default_factory=set)  # (host, pid) of workers started with SLOW_WORKER_ENV
 
 
 def _entry(row: Row, row_hash: str, **kw) -> dict:
@@ -840,6 +863,7 @@ def run_batch(
     finished: list = []
     rss: dict = {}
     cpu: dict = {}
+    slow: set = set()
     saved_env = {v: os.environ.get(v) for v in THREAD_ENV}
     old_term = None
     run_engine = None
@@ -880,6 +904,8 @@ def run_batch(
                 if result.get("pid") is not None:
                     rss[(result["host"], result["pid"])] = result.get("rss_mb")
                     cpu[(result["host"], result["pid"])] = result.get("cpu_s")
+                    if result.get("malloc_trim") is not None:
+                        slow.add((result["host"], result["pid"]))
                     for sex, fp in result.get("models", {}).items():
                         if fp != fingerprint["models"].get(sex):
                             for res in result["rows"]:
@@ -924,6 +950,7 @@ def run_batch(
         cpu,
         out_dir / MANIFEST,
         finished,
+        slow,
     )
 
 
@@ -1034,6 +1061,13 @@ def run_cli(args) -> int:
     if rss:
         summary += f"; worker peak memory {max(rss):.0f} MB"
     print(summary, file=sys.stderr)
+    if result.slow_workers:
+        print(
+            f"warning: {len(result.slow_workers)} worker(s) ran with {SLOW_WORKER_ENV} set (Dask's nanny "
+            "sets it by default), which doubles the CPU a body takes: start them without it "
+            '(docs/batch.md, "Dask workers")',
+            file=sys.stderr,
+        )
     print(f"manifest: {result.manifest}", file=sys.stderr)
     if result.failed:
         print(f"failed rows ({len(result.failed)}):", file=sys.stderr)

@@ -92,7 +92,9 @@ def runs(work):
     proc = run_cli("--csv", "people.csv", "--out-dir", "w1", "--workers", 1, "--no-refine", cwd=work)
     out["w1"] = proc
     batch.run_batch(work / "people.csv", work / "w2", workers=2, refine=False, progress=False)
-    batch.run_batch(work / "people.csv", work / "dask", workers=2, engine="dask", refine=False, progress=False)
+    out["dask"] = batch.run_batch(
+        work / "people.csv", work / "dask", workers=2, engine="dask", refine=False, progress=False
+    )
     return out
 
 
@@ -108,6 +110,31 @@ def test_one_two_workers_and_dask_give_identical_files_and_manifests(work, runs)
         for name in ref:
             assert got[name] == ref[name], f"{other}/{name} differs from the 1-worker file"
         assert manifest(work / other) == manifest(work / "w1")
+
+
+def test_dask_workers_start_without_the_malloc_setting_that_doubles_a_bodys_cpu(work, runs, tmp_path):
+    # Dask's nanny sets MALLOC_TRIM_THRESHOLD_ in its workers, which made every body take twice
+    # the CPU (docs/batch.md); our LocalCluster's workers start without it and keep one BLAS thread
+    res = runs["dask"]
+    assert res.ok >= 1 and len(res.worker_cpu_s) >= 1
+    assert res.slow_workers == set()
+    assert "warning" not in runs["w1"].stderr
+    from bodysize_addon.batch import dask_worker_environ
+
+    assert batch.SLOW_WORKER_ENV not in dask_worker_environ()
+    assert dask_worker_environ()["OPENBLAS_NUM_THREADS"] == 1
+    # a worker that does run with it (here: one local worker inheriting it) is named at the end
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MALLOC_TRIM_THRESHOLD_="65536")
+    proc = subprocess.run(
+        [sys.executable, "-m", "bodysize_addon", "batch", "--csv", work / "people.csv", "--out-dir", tmp_path / "o"]
+        + ["--workers", "1", "--no-refine", "--quiet"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert proc.returncode == 1  # the CSV's bad rows fail, as in the other runs
+    assert "warning: 1 worker(s) ran with MALLOC_TRIM_THRESHOLD_ set" in proc.stderr
 
 
 def test_files_equal_a_plain_single_threaded_generate(work, runs):
