@@ -52,6 +52,7 @@ import numpy as np
 
 from .errors import BodysizeError
 from .keys import ALL_KEYS, KEYS, RANGES, SEXES, check_value
+from .meshio import rows_text
 from .threads import THREAD_ENV
 
 FORMATS = ("obj", "ply", "npz")
@@ -228,12 +229,6 @@ def read_batch_csv(path, suffix: str = "") -> list[Row]:
 
 
 # ---------------------------------------------------------------------- file encoding
-def _savetxt(array, fmt: str) -> bytes:
-    buf = io.BytesIO()
-    np.savetxt(buf, array, fmt=fmt)
-    return buf.getvalue()
-
-
 _CONSTANT_PARTS: dict = {}
 
 
@@ -247,9 +242,9 @@ def _constant_part(fmt: str) -> bytes:
         if fmt == "obj":
             f = np.concatenate([t.quads[:, :, None] + 1, t.quad_uvs[:, :, None] + 1], axis=2)
             part = (
-                _savetxt(t.uvs, "vt %.6f %.6f")
+                rows_text(t.uvs, "vt %.6f %.6f")
                 + b"g body\ns 1\n"
-                + _savetxt(f.reshape(len(f), 8), "f %d/%d %d/%d %d/%d %d/%d")
+                + rows_text(f.reshape(len(f), 8), "f %d/%d %d/%d %d/%d %d/%d")
             )
         else:
             faces = np.zeros(len(t.quads), dtype=[("n", "u1"), ("idx", "<i4", (4,))])
@@ -265,7 +260,7 @@ def encode_mesh(vertices: np.ndarray, fmt: str) -> bytes:
     if fmt == "obj":
         return (
             b"# bodysize body, MakeHuman hm08 topology; metres, Z up, facing -Y\n"
-            + _savetxt(vertices, "v %.6f %.6f %.6f")
+            + rows_text(vertices, "v %.6f %.6f %.6f")
             + _constant_part("obj")
         )
     if fmt == "ply":

@@ -62,6 +62,15 @@ def _atomic_write(path: Path, write) -> Path:
     return atomic_write(path, write)
 
 
+def rows_text(array: np.ndarray, fmt: str) -> bytes:
+    """The bytes ``np.savetxt(fh, array, fmt=fmt)`` writes for a 2-D ``array`` (one ``fmt`` line a row).
+
+    One ``%`` over all rows: np.savetxt formats row by row, 47 ms for a body's 13,380 vertices
+    against 14 ms, with the same ``%`` formatting of the same numbers."""
+    a = np.asarray(array)
+    return (((fmt + "\n") * len(a)) % tuple(a.ravel().tolist())).encode("latin-1")
+
+
 def write_obj(path, vertices, template: Template | None = None, header: str = "") -> Path:
     """Write an OBJ with the template's quads and UVs; vertex order preserved."""
     return _atomic_write(path, obj_writer(vertices, template, header, what=str(path)))
@@ -77,10 +86,10 @@ def obj_writer(vertices, template: Template | None = None, header: str = "", wha
         fh.write(b"# bodysize body, MakeHuman hm08 topology; metres, Z up, facing -Y\n")
         for line in header.splitlines():
             fh.write(f"# {line}\n".encode())
-        np.savetxt(fh, v, fmt="v %.6f %.6f %.6f")
-        np.savetxt(fh, t.uvs, fmt="vt %.6f %.6f")
+        fh.write(rows_text(v, "v %.6f %.6f %.6f"))
+        fh.write(rows_text(t.uvs, "vt %.6f %.6f"))
         fh.write(b"g body\ns 1\n")
-        np.savetxt(fh, f.reshape(len(f), 8), fmt="f %d/%d %d/%d %d/%d %d/%d")
+        fh.write(rows_text(f.reshape(len(f), 8), "f %d/%d %d/%d %d/%d %d/%d"))
 
     return write
 

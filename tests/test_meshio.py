@@ -83,3 +83,26 @@ def test_failed_write_leaves_nothing(tmp_path, body):
     with pytest.raises(BodysizeError):
         write_obj(tmp_path / "out.obj", bad)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_obj_rows_are_the_bytes_numpy_savetxt_writes(template):
+    # OBJ files are formatted in one % over all rows (3 x faster than np.savetxt's row loop); a
+    # file must not change by a byte: tiny, negative-zero and large values, ints of the faces
+    import io
+
+    from bodysize_addon.meshio import rows_text
+
+    rng = np.random.default_rng(5)
+    faces = np.concatenate([template.quads[:, :, None] + 1, template.quad_uvs[:, :, None] + 1], axis=2).reshape(-1, 8)
+    for array, fmt in (
+        (template.vertices, "v %.6f %.6f %.6f"),
+        (
+            np.r_[-np.zeros((2, 3)), rng.uniform(-1e-6, 1e-6, (40, 3)), 1e4 * rng.standard_normal((40, 3))],
+            "v %.6f %.6f %.6f",
+        ),
+        (template.uvs, "vt %.6f %.6f"),
+        (faces, "f %d/%d %d/%d %d/%d %d/%d"),
+    ):
+        buf = io.BytesIO()
+        np.savetxt(buf, array, fmt=fmt)
+        assert rows_text(array, fmt) == buf.getvalue(), fmt
