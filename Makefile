@@ -151,7 +151,7 @@ BPY45 := bpy==4.5.15
 $(VENV45)/.installed: requirements.txt
 	$(PYTHON) -m venv $(VENV45)
 	$(VENV45)/bin/python -m pip install --quiet "$(BPY45)" \
-	  $$(grep -E '^(numpy|scipy|pytest|pytest-xdist|execnet)==' requirements.txt)
+	  $$(grep -E '^(numpy|scipy|threadpoolctl|pytest|pytest-xdist|execnet)==' requirements.txt)
 	touch $@
 
 test45: $(VENV45)/.installed model
