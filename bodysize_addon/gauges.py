@@ -164,8 +164,8 @@ def _mean(values: list[float]) -> float:
 def evaluate_all(gauges: dict, vertices: np.ndarray) -> dict:
     """{key: mm} of ``Gauge.evaluate`` for every gauge of ``gauges`` {key: Gauge}, on (13380, 3) metres.
 
-    The girths' convex hulls are taken together (:func:`.geometry.hull_perimeters`): one
-    Qhull call each was most of the time of measuring a located body."""
+    The girths' convex hulls are taken together (:func:`.geometry.hull_perimeters`; the twelve
+    limb loops' Qhull calls were a third of measuring a located body: 2.9 -> 2.4 ms)."""
     hulls = [leaf for g in gauges.values() for leaf, _ in leaves(g) if leaf.kind == "hull"]
     loops = [(leaf.P @ vertices) @ plane_basis(leaf.normal).T for leaf in hulls]
     perimeter = dict(zip(map(id, hulls), hull_perimeters(loops).tolist() if loops else []))

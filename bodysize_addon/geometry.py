@@ -72,7 +72,7 @@ def hull_perimeters(loops: list[np.ndarray], what: str = "a measurement section 
 
     Seen from a hull vertex every other point lies within less than half a turn (seen
     from any other point, they surround it), and its counter-clockwise successor on the
-    hull is the most clockwise of them (the farthest, when several line up).  Both are
+    hull is the most clockwise of the other vertices.  Both are
     read off the directions between all pairs of points: one (L, n, n) array for all
     sets (n the largest m_i) instead of a Qhull call each; the 48 loops of a body's limb
     sweeps (~20 points each) cost a fraction of their Qhull calls.  Directions are
@@ -109,7 +109,9 @@ def _hull_perimeters(loops: list[np.ndarray], counts: np.ndarray, what: str) -> 
     lo = np.where(other, ang, np.inf).min(axis=2)
     hi = np.where(other, ang, -np.inf).max(axis=2)
     vertex = inside & (hi - lo < np.pi - COLLINEAR)
-    succ = np.argmax(np.where(other & (ang <= lo[..., None] + COLLINEAR), dist, -1.0), axis=2)
+    # the successor among the hull vertices only: a point on a side (not a vertex) is passed
+    # over, and a vertex just off the line of a side is not (one rule for both)
+    succ = np.argmin(np.where(other & vertex[:, None, :], ang, np.inf), axis=2)
     side = np.take_along_axis(dist, succ[..., None], axis=2)[..., 0]
     out = np.where(vertex, side, 0.0).sum(axis=1)
     odd = (other & (dist == 0.0)).any(axis=(1, 2)) | (vertex.sum(axis=1) < 3)

@@ -60,6 +60,11 @@ def test_hull_perimeters_taken_together_are_qhulls_perimeters():
         0.05 * rng.standard_normal((SMALL_SET + 25, 2)),
         np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 0.0]]),
     ]
+    # a vertex just off the line of a side, from below the collinear tolerance to well above it
+    # (a successor rule with a tolerance of its own once counted the side twice: 25 mm at 1e-12)
+    for eps in (1e-13, 1e-12, 2e-12, 1e-9):
+        square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.5, -0.5 * eps]])
+        loops += [square, 0.05 * np.r_[square, [[0.99, 1e-3]]]]
     got = hull_perimeters(loops)
     want = np.array([convex_hull(q).area for q in loops])
     np.testing.assert_allclose(got, want, rtol=1e-13, atol=0)
