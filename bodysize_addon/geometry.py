@@ -108,7 +108,8 @@ def _hull_perimeters(loops: list[np.ndarray], counts: np.ndarray, what: str) -> 
     other = inside[:, :, None] & inside[:, None, :] & ~np.eye(n, dtype=bool)
     lo = np.where(other, ang, np.inf).min(axis=2)
     hi = np.where(other, ang, -np.inf).max(axis=2)
-    vertex = inside & (hi - lo < np.pi - COLLINEAR)
+    # a point at the centroid is inside the hull (its directions, all from a zero vector, say nothing)
+    vertex = inside & (hi - lo < np.pi - COLLINEAR) & (ref != 0.0).any(axis=2)
     # the successor among the hull vertices only: a point on a side (not a vertex) is passed
     # over, and a vertex just off the line of a side is not (one rule for both)
     succ = np.argmin(np.where(other & vertex[:, None, :], ang, np.inf), axis=2)

@@ -56,6 +56,7 @@ def test_hull_perimeters_taken_together_are_qhulls_perimeters():
     loops += [
         np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.0, 0.5]]),  # on the sides
         np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.3, 0.8]]),  # two points in one
+        np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.5, 0.5]]),  # one at the centroid
         ring + 1e-15 * rng.standard_normal(ring.shape),
         0.05 * rng.standard_normal((SMALL_SET + 25, 2)),
         np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 0.0]]),
