@@ -19,15 +19,24 @@ _controller: list = []  # the ThreadpoolController, once (it scans the loaded li
 
 
 def one_thread():
-    """A context manager holding every BLAS pool of this process at one thread."""
+    """A context manager holding every BLAS pool of this process at one thread.
+
+    A pool it cannot reach (no threadpoolctl, or a library it fails on in some host) is
+    left as it is: the body is made all the same, at the library's thread count."""
     if not _controller:
         try:
             import scipy.linalg  # noqa: F401  (its OpenBLAS must be loaded for the scan to see it)
             from threadpoolctl import ThreadpoolController
-        except ImportError:
-            return nullcontext()
-        _controller.append(ThreadpoolController())
-    return _controller[0].limit(limits=1, user_api="blas")
+
+            _controller.append(ThreadpoolController())
+        except Exception:  # noqa: BLE001  (ImportError, or a scan that fails in this host)
+            _controller.append(None)
+    if _controller[0] is None:
+        return nullcontext()
+    try:
+        return _controller[0].limit(limits=1, user_api="blas")
+    except Exception:  # noqa: BLE001  (a library that refuses the new count)
+        return nullcontext()
 
 
 def single_threaded(fn):

@@ -1,4 +1,5 @@
-"""The command line's body commands run with one BLAS thread unless the user chose a count."""
+"""The command line's body commands run with one BLAS thread unless the user chose a count; in Blender,
+services/blas.py holds the pools at one thread for a call and gives them back."""
 
 from __future__ import annotations
 
@@ -75,3 +76,52 @@ def test_the_thread_module_loads_before_numpy():
         timeout=60,
     )
     assert out.stdout.strip() == "False"
+
+
+BLAS_PROBE = r"""
+import json, sys
+import numpy as np
+import scipy.linalg
+import threadpoolctl
+sys.path.insert(0, sys.argv[1])
+from services import blas
+
+REAL = threadpoolctl.ThreadpoolController
+
+def pools():
+    return [p["num_threads"] for p in REAL().info() if p["user_api"] == "blas"]
+
+out = {"before": pools()}
+with blas.one_thread():
+    out["inside"] = pools()
+out["after"] = pools()
+if sys.argv[2] == "broken":  # a host where threadpoolctl's scan fails: the body is made all the same
+    blas._controller.clear()
+    threadpoolctl.ThreadpoolController = lambda: 1 / 0
+    with blas.one_thread():
+        out["broken"] = pools()
+print(json.dumps(out))
+"""
+
+
+@pytest.mark.parametrize("case", ["normal", "broken"])
+def test_blenders_one_thread_limit_holds_and_gives_the_pools_back(case):
+    # services/blas.py (bpy-free) in a process whose pools start at two threads, as Blender's do
+    pytest.importorskip("threadpoolctl")
+    if (os.cpu_count() or 1) < 2:
+        pytest.skip("OpenBLAS caps its pools at the core count: one core cannot show a two-thread pool")
+    import json
+
+    base = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS") and k != "VECLIB_MAXIMUM_THREADS"}
+    proc = subprocess.run(
+        [sys.executable, "-c", BLAS_PROBE, str(ROOT), case],
+        env={**base, "OPENBLAS_NUM_THREADS": "2"},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["before"] == [2, 2] and out["inside"] == [1, 1] and out["after"] == [2, 2]
+    if case == "broken":
+        assert out["broken"] == [2, 2]  # left alone, and no error
