@@ -22,8 +22,8 @@ THREAD_ENV = (
     "BLIS_NUM_THREADS",
 )
 # Command-line commands that make or measure bodies (training, evaluation and the benchmark keep
-# the library's pools: training gains 2 % from a second thread, and the bench times what
-# Blender's numpy does)
+# the library's pools: training gains 2 % from a second thread, and the bench times both the
+# library's pools and, in a child, one thread; in Blender, services/blas.py limits the pools)
 BODY_COMMANDS = ("generate", "measure", "predict", "batch")
 
 
