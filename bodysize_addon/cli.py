@@ -327,7 +327,7 @@ def _add_generate(sub) -> None:
     p.add_argument(
         "--no-feedback",
         action="store_true",
-        help="with --no-refine: the shape model's first body, without the two measurement-feedback decodes",
+        help="with --no-refine: the shape model's first body, without the measurement feedback",
     )
     p.add_argument("--model", help="shape model npz (default: assets/models/SEX.npz)")
     p.add_argument("--measurement-model", default="ansur", metavar="ansur|population|PATH")

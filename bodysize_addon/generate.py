@@ -10,11 +10,11 @@ model, the measurement model, the decoder's factorisations) so that each
    (:mod:`.shape_model`), decoded into vertices (:mod:`.decoding`);
 3. feet on the floor (min z = 0), centred at x = y = 0;
 4. without refinement, measurement feedback (:meth:`Generator.calibrate`):
-   the shape model's input is corrected by what the decoded body misses and
-   decoded again (``CALIBRATION_DECODES`` times at most; the regression is
-   fitted in code space, so its body misses the values it was asked for by
-   ~5 mm on real people's sets, about half that after two corrections; a key
-   no training body can have, men's chest breadth, is asked as given:
+   the regression is fitted in code space, so its body misses the values it
+   was asked for (~5 mm on real people's sets); the body is moved along the
+   model's own 26 displacement fields onto its targets and re-measured
+   (:mod:`.calibration`, ``CALIBRATION_STEPS`` times at most); a key no
+   training body can have, men's chest breadth, is left to follow:
    ``NO_FEEDBACK``);
 5. optional refinement (:mod:`.refine`) towards the targets: given values with
    weight 4, predicted ones with weight 2 and only when missed by > 15 mm;
@@ -73,14 +73,15 @@ PREDICTED_TOLERANCE_KG = 2.0  # dead zone of a predicted weight (its SD given al
 REFINE_TOLERANCE_KG = 0.2  # a given weight this close needs no further pass
 PREDICTED_OVERSHOOT_KG = 0.5
 MISS_WARNING_WEIGHT = 0.01  # a given weight missed by more than this share of it is named in the warnings
-CALIBRATION_DECODES = 2  # measurement-feedback decodes after the first (one decode each, ~the cost of the first)
-CALIBRATION_DONE_MM = 0.5  # no further decode once every target is this close
+CALIBRATION_STEPS = 2  # measurement-feedback steps (each one re-measure of the body, ~half a decode's cost)
+CALIBRATION_DONE_MM = 0.5  # no further step once every target is this close
 # Keys whose definition measures real people's bodies differently, so that no training body has
 # their values (docs/measurements.md, "Definitions against ANSUR II"): men's chest breadth is the
 # full width of the torso loop, ANSUR's caliper spans less, and fitted men are 26 mm wider on
 # average.  Feedback on such a key cannot close its miss and only pushes the shape model's input
-# further out, which bends the other keys (408 held-out men, all 26 given: the other 25 miss by
-# 2.7 mm on average with it, 1.05 mm without).  Refinement still pulls them.
+# further out, which bends the other keys (408 held-out men, all 26 given, with the feedback
+# decodes before the span feedback: the other 25 missed by 2.7 mm on average with it, 1.05 mm
+# without).  Refinement still pulls them.
 NO_FEEDBACK = {"female": (), "male": ("chest_breadth",)}
 
 
@@ -203,6 +204,7 @@ class Generator:
             density = Density(float(density))
         self.density = density  # Density or None
         self.decoder = shared_decoder()
+        self._span_feedback = None
 
     def predict(self, given: dict):
         """Validated given values -> recovery.Prediction of all 26 (and weight, kg).
@@ -244,26 +246,14 @@ class Generator:
                 return (*got, how)
         raise BodysizeError("the shape model decodes no usable body, not even its mean body: the model file is broken")
 
-    def _usable_body(
-        self, values: np.ndarray, scale: float = 1.0, start: np.ndarray | None = None
-    ) -> tuple[np.ndarray, dict, dict] | None:
+    def _usable_body(self, values: np.ndarray, scale: float = 1.0) -> tuple[np.ndarray, dict, dict] | None:
         """(vertices on the floor, measured {key: mm}, tapes {key: Gauge}) of (26,) mm inputs decoded
-        and scaled, or None if degenerate.  start: the decoder's ``last_rotations`` of a nearby
-        body to start its rotation solve from (:meth:`.decoding.Decoder.decode`)."""
-        from .gauges import evaluate_all
-        from .measure import locate
-        from .meshio import check_vertices
-
+        and scaled, or None if degenerate."""
         try:
-            v = place_on_floor(scale * self.decoder.decode(self.shape.code(values), start=start))
-            check_vertices(v, "decoded body", upright=False)
-            gauges = locate(v, upright=False)
-            m = evaluate_all(gauges, v)
+            v = scale * self.decoder.decode(self.shape.code(values))
         except (BodysizeError, np.linalg.LinAlgError, FloatingPointError):
             return None
-        if not all(np.isfinite(x) and x > 0 for x in m.values()):
-            return None
-        return v, m, gauges
+        return _measured(v)
 
     def calibrate(
         self,
@@ -271,24 +261,23 @@ class Generator:
         vertices: np.ndarray,
         measured: dict,
         weights=None,
-        decodes=CALIBRATION_DECODES,
-        start: np.ndarray | None = None,
+        gauges: dict | None = None,
+        steps: int = CALIBRATION_STEPS,
     ) -> tuple[np.ndarray, dict]:
         """(vertices, measured {key: mm}): the shape model's body corrected by measurement feedback.
 
         values: (26,) mm targets (KEYS order) that the body ``vertices``
-        (13380, 3), metres, with ``measured`` {key: mm}, was decoded for;
-        weights: (26,) how much each target counts (default 1).  The
-        regression maps measurements to a code, so its body misses what it was
-        asked for; asking for ``input + (target - measured)`` and decoding
-        again removes most of it (the map is the identity plus a smooth
-        offset).  Every body is measured anew (tapes re-located); the one kept
-        is the closest to the targets (weighted squares), never further than
-        the first.  Keys of ``NO_FEEDBACK`` for this sex are asked as given and
-        do not count in that choice.
-        start: the decoder's ``last_rotations`` of the decode of ``vertices`` (None: each
-        decode starts from scratch); every further decode starts from the one before it.
+        (13380, 3), metres, with ``measured`` {key: mm} and its tapes
+        ``gauges`` {key: Gauge} (None: located here), was decoded for;
+        weights: (26,) how much each target counts (default 1).  Each step
+        moves the body along the model's 26 span fields towards the targets
+        (:class:`.calibration.SpanFeedback`) and measures it anew (tapes
+        re-located); the body kept is the closest to the targets (weighted
+        squares), never further than the first.  Keys of ``NO_FEEDBACK`` for
+        this sex have weight 0: they follow the others.
         """
+        from .measure import locate
+
         t = np.asarray(values, dtype=np.float64)
         w = np.ones(len(KEYS)) if weights is None else np.asarray(weights, dtype=np.float64)
         feedback = np.array([k not in NO_FEEDBACK[self.sex] for k in KEYS], dtype=np.float64)
@@ -300,20 +289,28 @@ class Generator:
         def score(m):
             return float(np.sum(w * (np.array([m[k] for k in KEYS]) - t) ** 2))
 
-        asked, got = t.copy(), measured
+        spans = self.span_feedback()
+        x, got = vertices, measured
+        located = gauges if gauges is not None else locate(vertices, upright=False)
         best = (score(measured), vertices, measured)
-        for _ in range(decodes):
-            step = feedback * (t - np.array([got[k] for k in KEYS]))
-            if np.abs(step).max() <= CALIBRATION_DONE_MM:
+        for _ in range(steps):
+            if np.abs(feedback * (t - np.array([got[k] for k in KEYS]))).max() <= CALIBRATION_DONE_MM:
                 break
-            asked = asked + step
-            body = self._usable_body(asked, start=start)
+            moved = spans.step(x, located, t, w)
+            body = None if moved is x else _measured(moved)
             if body is None or score(body[1]) >= best[0]:
                 break
-            start = None if start is None else self.decoder.last_rotations
-            x, got, _ = body
+            x, got, located = body
             best = (score(got), x, got)
         return best[1], dict(best[2])
+
+    def span_feedback(self):
+        """The :class:`.calibration.SpanFeedback` of this generator's shape model (made on first use)."""
+        if self._span_feedback is None:
+            from .calibration import SpanFeedback, ensure_jacobian
+
+            self._span_feedback = SpanFeedback(ensure_jacobian(self.shape, self.decoder))
+        return self._span_feedback
 
     def body_from_values(self, values: np.ndarray) -> np.ndarray:
         """(26,) mm in KEYS order -> (13380, 3) vertices on the floor, unrefined."""
@@ -337,7 +334,7 @@ class Generator:
 
         refine: run the refinement; refine_weight: include the weight (given or
         predicted) in it (False: the weight only conditions the prediction);
-        calibrate: the measurement-feedback decodes; default: when not refining
+        calibrate: the measurement feedback (:meth:`calibrate`); default: when not refining
         (refinement starts as well from the first body and does the job better;
         False: the shape model's first body, as in the paper's method).
         """
@@ -360,13 +357,12 @@ class Generator:
         values = np.array([pred.values[k] for k in KEYS])
         t2 = time.perf_counter()
         vertices, measured, gauges, how = self._decode_safely(values)
-        rotations = self.decoder.last_rotations  # those of the body decoded last: the direct one
         t_cal = time.perf_counter()
         if calibrate is None:
             calibrate = not refine
         if calibrate and how == "direct":
             w = np.array([GIVEN_WEIGHT if pred.source[k] == "input" else PREDICTED_WEIGHT for k in KEYS])
-            vertices, measured = self.calibrate(values, vertices, measured, w, start=rotations)
+            vertices, measured = self.calibrate(values, vertices, measured, w, gauges)
             gauges = None  # located on the first body, which calibration may have replaced
         timings["decode"] = t_cal - t2
         timings["calibrate"] = time.perf_counter() - t_cal
@@ -519,6 +515,25 @@ class Generator:
         )
         body.warnings.extend(miss_warnings(body))
         return body
+
+
+def _measured(vertices: np.ndarray) -> tuple[np.ndarray, dict, dict] | None:
+    """(vertices on the floor, measured {key: mm}, tapes {key: Gauge}) of a body of ours
+    (13380, 3) metres, or None if it is degenerate (not upright, a tape section missing)."""
+    from .gauges import evaluate_all
+    from .measure import locate
+    from .meshio import check_vertices
+
+    try:
+        v = place_on_floor(vertices)
+        check_vertices(v, "decoded body", upright=False)
+        gauges = locate(v, upright=False)
+        m = evaluate_all(gauges, v)
+    except (BodysizeError, np.linalg.LinAlgError, FloatingPointError):
+        return None
+    if not all(np.isfinite(x) and x > 0 for x in m.values()):
+        return None
+    return v, m, gauges
 
 
 def miss_warnings(body: GeneratedBody, tolerance_mm: float = MISS_WARNING_MM) -> list[str]:

@@ -636,7 +636,7 @@ def validate_shape_model(a: dict, name, format_version: int | None = None) -> di
     positive SDs, ``n_triangles`` = 26,756, and per region: triangle indices
     (t,) integer inside [0, n_triangles), offset (t*15,), basis (r, t*15),
     A (26, r), kept (26,) bool, explained 1-d; float arrays finite; every
-    triangle in at least one region.
+    triangle in at least one region; ``span_jacobian``, if there, (13380, 3, 26) finite.
     """
     if format_version is None:
         from .shape_model import FORMAT_VERSION as format_version
@@ -696,6 +696,12 @@ def validate_shape_model(a: dict, name, format_version: int | None = None) -> di
         covered[tris] = True
     if not covered.all():
         raise BodysizeError(f"{name}: shape model: {int((~covered).sum())} triangles belong to no region")
+    if "span_jacobian" in a:
+        jac = _array(a, "span_jacobian", name, 3, "f", finite=True)
+        if jac.shape != (N_VERTICES, 3, len(KEYS)):
+            raise BodysizeError(
+                f"{name}: shape model 'span_jacobian' has shape {jac.shape}, expected ({N_VERTICES}, 3, {len(KEYS)})"
+            )
     return a
 
 

@@ -12,7 +12,10 @@ per region ``r{i}_triangles``, ``r{i}_offset``, ``r{i}_basis`` (float16:
 halves the file at < 1e-3 relative error of a code), ``r{i}_A``,
 ``r{i}_kept``, ``r{i}_explained`` (see :class:`RegionModel` for why the map is
 stored in reduced-rank form); the population's measurement model under the
-prefix ``mm_`` (see :mod:`.recovery`); and training metadata.
+prefix ``mm_`` (see :mod:`.recovery`); training metadata; and, optionally,
+``span_jacobian`` (13380, 3, 26) float32, metres per mm: how the decoded body
+moves per mm of each input at the mean input (:mod:`.calibration`; a file
+without it gets it computed on first use).
 """
 
 from __future__ import annotations
@@ -76,6 +79,8 @@ class ShapeModel:
     regions: 16 RegionModel; n_triangles: template triangles (26,756).
     measurement_arrays: the embedded population measurement model (prefix ``mm_``).
     meta: training metadata (JSON-serialisable).
+    jacobian: (13380, 3, 26) float32 metres per mm or None: the span Jacobian
+    (:func:`.calibration.span_jacobian`).
     """
 
     sex: str
@@ -85,6 +90,7 @@ class ShapeModel:
     n_triangles: int
     measurement_arrays: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
+    jacobian: np.ndarray | None = None
 
     def __post_init__(self):
         count = np.zeros(self.n_triangles)
@@ -130,6 +136,8 @@ class ShapeModel:
             arrays[f"r{i}_A"] = r.A
             arrays[f"r{i}_kept"] = r.kept
             arrays[f"r{i}_explained"] = r.explained
+        if self.jacobian is not None:
+            arrays["span_jacobian"] = np.asarray(self.jacobian, dtype=np.float32)
         arrays.update(self.measurement_arrays)
         return arrays
 
@@ -169,6 +177,7 @@ class ShapeModel:
                 n_triangles=int(a["n_triangles"]),
                 measurement_arrays={k: v for k, v in a.items() if k.startswith("mm_")},
                 meta=json.loads(str(a["meta"])),
+                jacobian=a.get("span_jacobian"),
             )
         except KeyError as exc:
             raise BodysizeError(f"{path}: shape model is missing {exc}") from None

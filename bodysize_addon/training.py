@@ -179,6 +179,8 @@ def train_from_meshes(
         "train_seconds": round(time.perf_counter() - t0, 1),
         "trained_in": trained_in,
     }
+    say(0.95, "span Jacobian (52 decodes)")
+    _with_jacobian(model)
     say(0.97, "trained")
     return model
 
@@ -228,5 +230,17 @@ def train(sex: str, population_path, measurements_csv=None, seed: int = 0, progr
         "train_seconds": round(time.perf_counter() - t0, 1),
         "components": {r.name: int(len(r.explained)) for r in model.regions},
     }
+    say("span Jacobian (52 decodes)")
+    _with_jacobian(model)
     say(f"trained in {time.perf_counter() - t0:.1f} s")
     return model
+
+
+def _with_jacobian(model) -> None:
+    """Give a trained model its span Jacobian (:func:`.calibration.span_jacobian`, ~2 s), so that
+    its file carries it and an unrefined body's feedback costs nothing to set up.  A decoder of its
+    own: the Blender Training sub-panel trains in a worker thread, and decoders are not thread-safe."""
+    from .calibration import span_jacobian
+    from .decoding import Decoder
+
+    model.jacobian = span_jacobian(model, Decoder())

@@ -227,7 +227,7 @@ def run(repeats: int = 15, train: bool = True, out: Path = DOCS / "performance.m
         "Targets: issue 3, generate without refinement <= 100 ms and with refinement <= 500 ms (4 given),",
         "training 1,000+ bodies of one sex <= 10 min within 8 GB; issue 9, on all 26 given of held-out",
         'people, <= 60 ms without and <= 300 ms with refinement. "generate" includes measuring the result',
-        "for its report; without refinement it also includes the two measurement-feedback decodes.",
+        "for its report; without refinement it also includes the span feedback (two steps, two more measures).",
         "The steps run with the BLAS thread pools numpy starts with, as in a program importing the core;",
         "the command line's generate, measure, predict and batch run with one thread",
         "(bodysize_addon/threads.py), and so does the Blender add-on while it makes a body (services/blas.py).",

@@ -251,7 +251,7 @@ def write_markdown(results: list[dict], path: Path, command: str) -> None:
         lines += [
             "",
             f"Median generate time with refinement: {r['generate_ms_median']:.0f} ms; without refinement"
-            f" (with the feedback decodes): {r.get('generate_fed_ms_median', float('nan')):.0f} ms.",
+            f" (with the span feedback): {r.get('generate_fed_ms_median', float('nan')):.0f} ms.",
             "",
             f"Block model ({r['model_mb']:.1f} MB): per region the PCA components kept (explained variance"
             " 99.95 %, at most 120), the rank of the stored map, and the measurements the regression keeps"

@@ -11,7 +11,7 @@ Commands (``python -m bodysize_build.real_people COMMAND``):
 * ``evaluate [--sex S] [--n N] [--model PATH] [--write-docs]``: on the
   held-out ANSUR II people (:func:`bodysize_addon.ansur.holdout_split`), all
   26 given: the shape model alone (one decode), without refinement (the
-  default: + two measurement-feedback decodes) and refined -- mean/max
+  default: + the span feedback) and refined -- mean/max
   absolute error, share of bodies with every given value within 2 mm, worst
   miss, failures, generate time; and bodies from 4 given (stature, chest,
   waist, hip girth) against the people's true other 22, next to the
@@ -237,7 +237,7 @@ def markdown(results: list[dict], command: str, baseline: list[dict] | None = No
         "",
     )
     row(
-        "all 26 given, no refinement (+ 2 feedback decodes, the default): mean abs error (mm)",
+        "all 26 given, no refinement (+ span feedback, the default): mean abs error (mm)",
         lambda r: f"{r['calibrated']['mean']:.2f}",
         "≤ 3.0",
     )
@@ -303,8 +303,7 @@ def markdown(results: list[dict], command: str, baseline: list[dict] | None = No
             lines.append(f"{r['sex']} failure: held-out #{f['test_index']}: {f['error']}")
     lines += [
         "",
-        "Per-measurement mean / max absolute error without refinement (all 26 given, with the two feedback"
-        " decodes, mm):",
+        "Per-measurement mean / max absolute error without refinement (all 26 given, with the span feedback, mm):",
         "",
         "| key | female mean | female max | male mean | male max |",
         "|---|---:|---:|---:|---:|",

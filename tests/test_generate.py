@@ -67,7 +67,7 @@ def test_no_refine_and_measurements_file(tmp_path):
     assert "refine" not in report["timings_ms"]
     # without refinement the body is the model's, only roughly at the targets
     assert abs(report["measurements"]["stature"]["error"]) < 40
-    assert report["timings_ms"]["calibrate"] > 0  # the feedback decodes ran
+    assert report["timings_ms"]["calibrate"] > 0  # the span feedback ran
     code, out, rep = _generate(tmp_path, "--sex", "male", "--measurements", str(given), "--no-refine", "--no-feedback")
     assert code == 0 and json.loads(rep.read_text())["timings_ms"]["calibrate"] < 1.0
 
@@ -144,9 +144,10 @@ def test_measurements_file_with_the_other_sex_is_refused(tmp_path, capsys):
     assert not out.exists() and not rep.exists()
 
 
-def test_without_refinement_feedback_decodes_bring_a_real_person_closer():
-    """A held-out ANSUR II woman, all 26 given: the shape model's first body misses them by several mm;
-    the default no-refinement body (two feedback decodes) is much closer, and never further."""
+def test_without_refinement_span_feedback_brings_real_people_onto_their_values():
+    """Held-out ANSUR II women, all 26 given: the shape model's first body misses them by several mm;
+    the default no-refinement body (the body moved along the model's span fields, re-measured) is
+    within a fraction of a mm on average, and never further than the first."""
     import numpy as np
 
     from bodysize_addon.ansur import read_ansur_split
@@ -162,46 +163,15 @@ def test_without_refinement_feedback_decodes_bring_a_real_person_closer():
         after.append(np.mean([abs(body.measured[k] - given[k]) for k in KEYS]))
         assert after[-1] <= before[-1] + 1e-9
         assert body.timings["calibrate"] > 0 and "calibrate" in first.timings
-    assert np.mean(after) < 0.8 * np.mean(before), (after, before)
-
-
-def test_a_feedback_decode_started_from_the_last_one_lands_on_the_converged_body():
-    """Feedback decodes ask for a body a few mm from the one just decoded, and start their rotation
-    solve from its rotations: one Gauss-Newton step, no tree integration.  On held-out women the
-    warm body is within 0.5 mm of the fully converged decode (the cold two-step one: up to 2.7 mm
-    for these six), and a start of the wrong shape is refused."""
-    import numpy as np
-
-    from bodysize_addon.ansur import read_ansur_split
-    from bodysize_addon.errors import BodysizeError
-    from bodysize_addon.generate import Generator
-
-    gen = Generator("female")
-    d = gen.decoder
-    for row in read_ansur_split("female", "test")[:6]:
-        f = np.asarray(row, dtype=float)
-        d.decode(gen.shape.code(f))
-        start = d.last_rotations
-        near = f + 15.0 * (np.array(KEYS) == "waist_girth") - 10.0 * (np.array(KEYS) == "stature")
-        code = gen.shape.code(near)
-        warm = d.decode(code, start=start)
-        assert d.last_iterations == 1
-        d.max_iter = 10
-        try:
-            converged = d.decode(code)
-        finally:
-            d.max_iter = 2
-        assert 1000 * np.abs(warm - converged).max() < 0.5
-    with pytest.raises(BodysizeError, match="start rotations have shape"):
-        d.decode(code, start=start[:, :10])
+    assert np.mean(after) < 0.6 and np.mean(after) < 0.2 * np.mean(before), (after, before)
 
 
 def test_feedback_leaves_a_key_no_training_body_can_have_alone():
     """Held-out ANSUR II men #31 and #39, all 26 given, no refinement.  ANSUR's chest breadth is
     narrower than any training man's at their chest girth (docs/measurements.md), so feeding its miss
-    back only pushed the shape model's input further out and bent the other keys (1.38 and 1.56 mm
-    mean over the other 25).  Asked as given, the other 25 come within 0.5 mm and the chest breadth
-    misses by no more than before (12.9 / 13.9 mm then)."""
+    back (then by feedback decodes) only pushed the shape model's input further out and bent the other
+    keys (1.38 and 1.56 mm mean over the other 25).  Left to follow, the other 25 come within 0.5 mm
+    and the chest breadth misses by no more than with its miss fed back (12.9 / 13.9 mm then)."""
     import numpy as np
 
     from bodysize_addon.ansur import read_ansur_split
