@@ -18,10 +18,6 @@ matrix set-up and both sparse factorisations happen once, in ``__init__``;
    back-substitution with three right-hand sides.  Finally the global rotation
    is removed so that the area-weighted mean rotation is the identity: decoded
    bodies come out in the template's orientation whichever triangle was pinned.
-   A decode can instead start from the rotations of an earlier decode of a nearby
-   code (``start``, e.g. ``last_rotations``): the tree integration is skipped and
-   ``WARM_ITER`` Gauss-Newton steps over all edges follow (the measurement-feedback
-   decodes of :mod:`.generate` ask for bodies a few mm from the one just decoded).
 2. Deformation gradients ``M_k = V_k U_k``.
 3. Positions by the Poisson least squares
    ``sum over triangle edges (a, b) of |x_b - x_a - M_k (t_b - t_a)|^2``
@@ -46,11 +42,6 @@ from .encoding import CODE_SIZE, ROTATION_COLUMNS, codec_tables, polar, stretch_
 from .errors import BodysizeError
 from .template import Template, load_template
 
-# Gauss-Newton steps of a decode started from a nearby decode's rotations: its mismatch is
-# the size of the code change, and one step leaves it squared (held-out ANSUR II people's
-# feedback bodies decoded so came closer to their targets: women 1.60 -> 1.44 mm, men alike)
-WARM_ITER = 1
-
 
 class Decoder:
     """Decoder for one template: expensive set-up once, cheap ``decode`` per body.
@@ -67,8 +58,6 @@ class Decoder:
     last_iterations : int, Gauss-Newton steps of the most recent decode.
     last_step : float, radians, largest rotation update of its last step.
     last_costs : list of float, rad^2, the rotation mismatch cost before each step.
-    last_rotations : (4, n_t) float64 quaternions (x, y, z, w) the most recent decode solved
-        (root pinned, before the mean rotation is removed): a ``start`` for a nearby code.
     """
 
     def __init__(self, template: Template | None = None, tol: float = 1e-4, max_iter: int = 2):
@@ -79,7 +68,6 @@ class Decoder:
         self.last_iterations = 0
         self.last_step = 0.0
         self.last_costs: list[float] = []
-        self.last_rotations: np.ndarray | None = None
         tris, _, nb = codec_tables(self.template)
         self.triangles = tris
         self.neighbours = nb
@@ -202,11 +190,10 @@ class Decoder:
         qk_re = quaternions.multiply(q[:, self._ek[edges]], rel[:, edges])
         return quaternions.log(quaternions.multiply(q[:, self._ej[edges]], quaternions.conjugate(qk_re)))
 
-    def _rotations(self, code: np.ndarray, start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def _rotations(self, code: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(V as solved, root pinned, as (3, 3, n_t) components; their area-weighted mean rotation (3, 3)).
 
-        ``mean.T @ V_k`` are the rotations in the template's orientation.  ``start``: (4, n_t)
-        quaternions of a nearby code's decode to start from instead of the tree integration.
+        ``mean.T @ V_k`` are the rotations in the template's orientation.
         """
         # Quaternions throughout ((4, n), quaternions.py): the products over the 40,134 dual
         # edges cost a fraction of the same products as 3x3 matrices.
@@ -220,13 +207,9 @@ class Decoder:
         rel = quaternions.normalised(qf + qr)
         self.last_iterations, self.last_step = 0, 0.0
         self.last_costs = []
-        if start is not None:
-            q = self._check_start(start)
-            g, div, steps = self._mismatch(q, rel, slice(None)), self._div, WARM_ITER
-        else:
-            q = self._tree_start(rel)
-            # tree edges match exactly after the integration: only the loose edges carry mismatch
-            g, div, steps = self._mismatch(q, rel, self._loose), self._div_loose, self.max_iter
+        q = self._tree_start(rel)
+        # tree edges match exactly after the integration: only the loose edges carry mismatch
+        g, div, steps = self._mismatch(q, rel, self._loose), self._div_loose, self.max_iter
         for it in range(steps):
             self.last_costs.append(float(np.sum(g * g)))
             if np.abs(g).max() < 1e-10:
@@ -240,15 +223,8 @@ class Decoder:
             if self.last_step < self.tol or it + 1 == steps:
                 break
             g, div = self._mismatch(q, rel, slice(None)), self._div
-        self.last_rotations = q
         v = quaternions.matrix_components(q)
         return v, polar(v @ self._area)[0]
-
-    def _check_start(self, start) -> np.ndarray:
-        q = np.asarray(start, dtype=np.float64)
-        if q.shape != (4, self.n_triangles) or not np.all(np.isfinite(q)):
-            raise BodysizeError(f"start rotations have shape {q.shape}, expected (4, {self.n_triangles}) finite")
-        return q
 
     def _tree_start(self, rel: np.ndarray) -> np.ndarray:
         """(4, n_t) rotations integrated from the root down the spanning tree (exact on tree edges)."""
@@ -282,8 +258,8 @@ class Decoder:
             x = x @ turn.T
         return x + self._centroid
 
-    def _decode_one(self, c: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
-        v, mean = self._rotations(c, start)
+    def _decode_one(self, c: np.ndarray) -> np.ndarray:
+        v, mean = self._rotations(c)
         # Wanted edges V_k U_k e for the three template edges e of each triangle, by components
         # ((n_t,) arrays): a quarter of the time of stacked 3x3 matrices and batched matmul.
         u = stretch_components(c)
@@ -295,13 +271,9 @@ class Decoder:
         # the mean rotation is removed from the vertices (the template's orientation)
         return self._positions(target.reshape(-1, 3), turn=mean.T)
 
-    def decode(self, code: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
-        """One body: code (n_t, 15) -> vertices (n_v, 3) float64 metres, template frame.
-
-        start: None (the rotations are integrated from scratch), or the (4, n_t)
-        ``last_rotations`` of a decode of a nearby code, to start from.
-        """
-        return self._decode_one(self._check_code(code, batch=False), start)
+    def decode(self, code: np.ndarray) -> np.ndarray:
+        """One body: code (n_t, 15) -> vertices (n_v, 3) float64 metres, template frame."""
+        return self._decode_one(self._check_code(code, batch=False))
 
     def decode_many(self, codes: np.ndarray) -> np.ndarray:
         """A batch: codes (B, n_t, 15) -> vertices (B, n_v, 3) float64 metres."""
