@@ -72,15 +72,10 @@ class SpanFeedback:
         no step lowers the weighted misses."""
         from .refine import _BODY_FAILURES, _RoundProblem, _terms
 
-        terms, _ = _terms(KEYS, [located[k] for k in KEYS], x)
         # no landmark hinges: refinement needs them because its fixed tapes must keep agreeing with
         # re-located ones, but every feedback step is re-measured, and on a body already at its
         # targets the hinges alone moved it by up to 65 mm (the female model's mean body)
-        terms = [tm for tm in terms if tm.kind != "hinge"]
-        start = 0
-        for tm in terms:  # the stacked rows without the hinges'
-            tm.sl = slice(start, start + tm.P.shape[0])
-            start += tm.P.shape[0]
+        terms, _ = _terms(KEYS, [located[k] for k in KEYS], x, hinges=False)
         sw = np.sqrt(np.asarray(weights, dtype=np.float64))
         t = np.asarray(targets, dtype=np.float64)
         problem = _RoundProblem(terms, len(KEYS), 0, x, self.fields, self._prior, t, sw, np.zeros(len(KEYS)))

@@ -13,7 +13,8 @@ model, the measurement model, the decoder's factorisations) so that each
    the regression is fitted in code space, so its body misses the values it
    was asked for (~5 mm on real people's sets); the body is moved along the
    model's own 26 displacement fields onto its targets and re-measured
-   (:mod:`.calibration`, ``CALIBRATION_STEPS`` times at most); a key no
+   (:mod:`.calibration`, ``CALIBRATION_STEPS`` steps, up to ``CALIBRATION_MAX_STEPS``
+   while a target is missed by more than 2 mm); a key no
    training body can have, men's chest breadth, is left to follow:
    ``NO_FEEDBACK``);
 5. optional refinement (:mod:`.refine`) towards the targets: given values with
@@ -74,7 +75,9 @@ REFINE_TOLERANCE_KG = 0.2  # a given weight this close needs no further pass
 PREDICTED_OVERSHOOT_KG = 0.5
 MISS_WARNING_WEIGHT = 0.01  # a given weight missed by more than this share of it is named in the warnings
 CALIBRATION_STEPS = 2  # measurement-feedback steps (each one re-measure of the body, ~half a decode's cost)
+CALIBRATION_MAX_STEPS = 4  # ... and up to this many while a target is missed by more than MISS_WARNING_MM
 CALIBRATION_DONE_MM = 0.5  # no further step once every target is this close
+CALIBRATION_SHARES = (1.0, 0.5, 0.25)  # shares of a feedback step tried in turn until one lands nearer
 # Keys whose definition measures real people's bodies differently, so that no training body has
 # their values (docs/measurements.md, "Definitions against ANSUR II"): men's chest breadth is the
 # full width of the torso loop, ANSUR's caliper spans less, and fitted men are 26 mm wider on
@@ -263,6 +266,7 @@ class Generator:
         weights=None,
         gauges: dict | None = None,
         steps: int = CALIBRATION_STEPS,
+        max_steps: int = CALIBRATION_MAX_STEPS,
     ) -> tuple[np.ndarray, dict]:
         """(vertices, measured {key: mm}): the shape model's body corrected by measurement feedback.
 
@@ -272,8 +276,12 @@ class Generator:
         weights: (26,) how much each target counts (default 1).  Each step
         moves the body along the model's 26 span fields towards the targets
         (:class:`.calibration.SpanFeedback`) and measures it anew (tapes
-        re-located); the body kept is the closest to the targets (weighted
-        squares), never further than the first.  Keys of ``NO_FEEDBACK`` for
+        re-located); a step that lands no nearer is tried at the shares
+        ``CALIBRATION_SHARES`` of its length.  ``steps`` steps, and up to
+        ``max_steps`` while a target is missed by more than ``MISS_WARNING_MM``
+        (bodies far from the model's mean, where its fields fit less well); the
+        body kept is the closest to the targets (weighted squares), never
+        further than the first.  Keys of ``NO_FEEDBACK`` for
         this sex have weight 0: they follow the others.
         """
         from .measure import locate
@@ -293,12 +301,22 @@ class Generator:
         x, got = vertices, measured
         located = gauges if gauges is not None else locate(vertices, upright=False)
         best = (score(measured), vertices, measured)
-        for _ in range(steps):
-            if np.abs(feedback * (t - np.array([got[k] for k in KEYS]))).max() <= CALIBRATION_DONE_MM:
+        for i in range(max(steps, max_steps)):
+            miss = np.abs(feedback * (t - np.array([got[k] for k in KEYS]))).max()
+            if miss <= CALIBRATION_DONE_MM or (i >= steps and miss <= MISS_WARNING_MM):
                 break
             moved = spans.step(x, located, t, w)
-            body = None if moved is x else _measured(moved)
-            if body is None or score(body[1]) >= best[0]:
+            if moved is x:
+                break
+            body = None
+            # the fields are the model's answer at its mean input: far from it (a first body 130 mm
+            # off a chest girth) a whole step can land further off, and a shorter one nearer
+            for share in CALIBRATION_SHARES:
+                body = _measured(x + share * (moved - x))
+                if body is not None and score(body[1]) < best[0]:
+                    break
+                body = None
+            if body is None:
                 break
             x, got, located = body
             best = (score(got), x, got)

@@ -324,7 +324,7 @@ def _back_profile(aligned: tuple[np.ndarray, np.ndarray]) -> tuple[sparse.csr_ma
     return P, np.stack([rot[1], Z_UP])
 
 
-def _terms(keys, gauges, x):
+def _terms(keys, gauges, x, hinges: bool = True):
     """Stacked terms of the located gauges, with landmark choices made robust.
 
     Landmarks that measure.locate picks as an extreme (floor = lowest vertex,
@@ -333,7 +333,7 @@ def _terms(keys, gauges, x):
     re-located one; the buttock (most posterior candidate, which also sets the
     hip tape level) and the occiput (most posterior head candidate, which tilts
     the head tape's plane) get hinge residuals that keep each the most
-    posterior one.
+    posterior one (``hinges``).
     """
     from .landmarks import load_landmarks
 
@@ -346,7 +346,7 @@ def _terms(keys, gauges, x):
             aligned.append(get_measurer().align(x))
         return aligned[0]
 
-    terms, hinges = [], []
+    terms, hinge_terms = [], []
     floor_terms = {}  # floor vertex -> the "floor" term its heights share
     n_t = len(keys)
     hinge_rows, buttock_hinged = 0, False
@@ -358,11 +358,11 @@ def _terms(keys, gauges, x):
         c = c[c != located]
         axis = frame()[1][1]  # the aligned frame's y (posterior) in the body's frame
         P = vertex_rows(np.r_[located, c])
-        hinges.append(_Term(n_t + hinge_rows, 1.0, "hinge", P, axis=axis, margin=HINGE_MARGIN_MM))
+        hinge_terms.append(_Term(n_t + hinge_rows, 1.0, "hinge", P, axis=axis, margin=HINGE_MARGIN_MM))
         hinge_rows += len(c)
 
     for i, (k, g) in enumerate(zip(keys, gauges)):
-        if k == "head_girth":
+        if k == "head_girth" and hinges:
             # a plane through another occiput candidate is another tape: a synthetic test man's
             # rounds flipped it, each ending further from his targets than his start
             hinge("head_back", get_measurer().occiput(frame()[0]))
@@ -408,10 +408,12 @@ def _terms(keys, gauges, x):
             tm = _Term(i, f, "height", vertex_rows(tops), n_top=len(tops), top=mode)
             tm.floor = floor_terms[floor]
             terms.append(tm)
-            if k == "buttock_height" and not buttock_hinged:
+            if k == "buttock_height" and hinges and not buttock_hinged:
                 hinge("buttock", top)
                 buttock_hinged = True
-    terms += list(floor_terms.values()) + hinges  # after the gauge terms: rows without gradient entries of their own
+    terms += (
+        list(floor_terms.values()) + hinge_terms
+    )  # after the gauge terms: rows without gradient entries of their own
     start = 0
     for tm in terms:
         tm.sl = slice(start, start + tm.P.shape[0])

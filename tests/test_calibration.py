@@ -95,3 +95,18 @@ def test_span_feedback_refuses_a_jacobian_of_another_shape():
         SpanFeedback(np.zeros((13380, 3, 20), np.float32))
     with pytest.raises(BodysizeError, match="finite"):
         SpanFeedback(np.full((13380, 3, 26), np.nan, np.float32))
+
+
+def test_far_from_the_model_s_mean_a_shorter_step_still_brings_the_body_nearer(female):
+    """Held-out ANSUR II woman #146, all 26 given: the shape model's first body is 130 mm off her chest
+    girth, and a whole feedback step lands 202 mm the other way.  Shorter steps (and more of them while
+    a value misses by > 2 mm) bring her body within a few mm on average."""
+    from bodysize_addon.ansur import read_ansur_split
+
+    given = dict(zip(KEYS, map(float, read_ansur_split("female", "test")[146])))
+    first = female.generate(given, refine=False, calibrate=False)
+    body = female.generate(given, refine=False)
+    miss_first = np.mean([abs(first.measured[k] - given[k]) for k in KEYS])
+    miss = np.mean([abs(body.measured[k] - given[k]) for k in KEYS])
+    assert miss_first > 15.0 and miss < 5.0, (miss_first, miss)
+    assert abs(body.measured["chest_girth"] - given["chest_girth"]) < 30.0
