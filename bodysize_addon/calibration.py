@@ -7,13 +7,14 @@ little more of input i" is a displacement field: column i of its span
 Jacobian ``J = d decode(code(f)) / d f`` at the model's mean input, 26 fields
 computed once (central differences, :func:`span_jacobian`, stored in the model
 file by training).  :class:`SpanFeedback` finds the input change ``df`` whose
-fields ``x0 + J df`` bring the body's own tapes onto the targets: a few
-Gauss-Newton steps of refinement's least-squares terms (:mod:`.refine`:
-sliding section tapes, floors) over 26 unknowns, with a
-prior ``|df / SCALE_MM|^2`` that keeps a key no body can reach from pulling
-the others far.  The body stays a body of the model's span (no per-vertex
-freedom); :meth:`.generate.Generator.calibrate` re-measures it (tapes
-re-located) after every step and keeps the best.
+fields ``x0 + J df`` bring the body's own tapes onto the targets:
+``GAUSS_NEWTON_STEPS`` Gauss-Newton steps of refinement's least-squares terms
+(:mod:`.refine`: sliding section tapes, floors, the back profile; no landmark
+hinges) over 26 unknowns, with a prior ``|df / SCALE_MM|^2`` that keeps the
+directions the tapes hardly see from taking large steps.  The body stays a
+body of the model's span (no per-vertex freedom);
+:meth:`.generate.Generator.calibrate` re-measures it (tapes re-located) after
+every step and keeps the best.
 
 This replaced two feedback decodes (decode ``input + (target - measured)``
 again): one decode per body instead of three, and nearer the targets
