@@ -7,8 +7,8 @@ little more of input i" is a displacement field: column i of its span
 Jacobian ``J = d decode(code(f)) / d f`` at the model's mean input, 26 fields
 computed once (central differences, :func:`span_jacobian`, stored in the model
 file by training).  :class:`SpanFeedback` finds the input change ``df`` whose
-fields ``x0 + J df`` bring the body's own tapes onto the targets:
-``GAUSS_NEWTON_STEPS`` Gauss-Newton steps of refinement's least-squares terms
+fields ``x0 + J df`` bring the body's own tapes onto the targets: one
+Gauss-Newton step of refinement's least-squares terms
 (:mod:`.refine`: sliding section tapes, floors, the back profile; no landmark
 hinges) over 26 unknowns, with a prior ``|df / SCALE_MM|^2`` that keeps the
 directions the tapes hardly see from taking large steps.  The body stays a
@@ -31,7 +31,6 @@ from .template import N_VERTICES
 
 STEP_MM = 5.0  # central-difference step of each input for the span Jacobian
 SCALE_MM = 30.0  # prior scale of the input change: |df / SCALE_MM|^2 weighs like a residual of 1
-GAUSS_NEWTON_STEPS = 1  # per feedback step: one evaluation of every tape and one 26 x 26 solve
 
 
 def span_jacobian(shape, decoder, step_mm: float = STEP_MM) -> np.ndarray:
@@ -80,20 +79,13 @@ class SpanFeedback:
         sw = np.sqrt(np.asarray(weights, dtype=np.float64))
         t = np.asarray(targets, dtype=np.float64)
         problem = _RoundProblem(terms, len(KEYS), 0, x, self.fields, self._prior, t, sw, np.zeros(len(KEYS)))
-        z = np.zeros(len(KEYS))
+        # one step, one evaluation of every tape: the caller re-measures the moved body (tapes
+        # re-located), which two steps on the same tapes did not beat
+        z0 = np.zeros(len(KEYS))
         try:
-            r = problem.fun(z)
-            for i in range(GAUSS_NEWTON_STEPS):
-                trial = z + np.linalg.lstsq(problem.jac(z), -r, rcond=None)[0]
-                if i + 1 == GAUSS_NEWTON_STEPS:  # the caller re-measures the body: no evaluation here
-                    z = trial
-                    break
-                r_trial = problem.fun(trial)
-                if r_trial @ r_trial >= r @ r:
-                    break
-                z, r = trial, r_trial
-        except _BODY_FAILURES:  # a tape degenerated along the way: keep the last good step
-            pass
+            z = np.linalg.lstsq(problem.jac(z0), -problem.fun(z0), rcond=None)[0]
+        except _BODY_FAILURES:  # a tape degenerated: no step
+            return x
         if not z.any():
             return x
         return x + 1e-3 * (self.fields @ (SCALE_MM * z)).reshape(N_VERTICES, 3)

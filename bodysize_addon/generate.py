@@ -308,15 +308,13 @@ class Generator:
             moved = spans.step(x, located, t, w)
             if moved is x:
                 break
-            body = None
             # the fields are the model's answer at its mean input: far from it (a first body 130 mm
             # off a chest girth) a whole step can land further off, and a shorter one nearer
             for share in CALIBRATION_SHARES:
                 body = _measured(x + share * (moved - x))
                 if body is not None and score(body[1]) < best[0]:
                     break
-                body = None
-            if body is None:
+            else:
                 break
             x, got, located = body
             best = (score(got), x, got)

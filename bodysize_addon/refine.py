@@ -411,9 +411,8 @@ def _terms(keys, gauges, x, hinges: bool = True):
             if k == "buttock_height" and hinges and not buttock_hinged:
                 hinge("buttock", top)
                 buttock_hinged = True
-    terms += (
-        list(floor_terms.values()) + hinge_terms
-    )  # after the gauge terms: rows without gradient entries of their own
+    # after the gauge terms: rows without gradient entries of their own
+    terms += list(floor_terms.values()) + hinge_terms
     start = 0
     for tm in terms:
         tm.sl = slice(start, start + tm.P.shape[0])
