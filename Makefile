@@ -23,7 +23,7 @@ MODELS := assets/models/female.npz assets/models/male.npz
 # code that measures, encodes and fits it.
 MODEL_SOURCES := bodysize_build/population.py \
 	$(addprefix bodysize_addon/,measure.py definitions.py geometry.py gauges.py landmarks.py encoding.py \
-	  shape_model.py selection.py training.py regions.py decoding.py calibration.py) \
+	  shape_model.py selection.py training.py regions.py decoding.py calibration.py vertex_regression.py) \
 	assets/regions.npz assets/landmarks.json assets/template.npz
 
 .PHONY: venv demo lint test fuzz model model-fitted evaluate bench template clean wheels extension test45 fitted real-people sweep

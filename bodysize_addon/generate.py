@@ -9,8 +9,15 @@ model, the measurement model, the decoder's factorisations) so that each
 2. the block shape model maps all 26 to a blended deformation code
    (:mod:`.shape_model`), decoded into vertices (:mod:`.decoding`);
 3. feet on the floor (min z = 0), centred at x = y = 0;
-4. without refinement, measurement feedback (:meth:`Generator.calibrate`):
-   the regression is fitted in code space, so its body misses the values it
+4. without refinement (the default, ``calibrate=None``), the body grows from the
+   model's vertex regression instead (:mod:`.vertex_regression`: one product, no
+   decode) and is moved onto its targets by measurement feedback
+   (:meth:`Generator.calibrate`, one step, more while a given value is missed by
+   more than 2 mm); where that leaves a given value a tape can have more than
+   2 mm off, or the model has no regression, step 2's decoded body is used
+   with the feedback below (``calibrate=True`` asks for it directly).
+   Measurement feedback on the decoded body: the regression is fitted in code
+   space, so its body misses the values it
    was asked for (~5 mm on real people's sets); the body is moved along the
    model's own 26 displacement fields onto its targets and re-measured
    (:mod:`.calibration`, ``CALIBRATION_STEPS`` steps, up to ``CALIBRATION_MAX_STEPS``
@@ -20,7 +27,9 @@ model, the measurement model, the decoder's factorisations) so that each
    drop, as in refinement (step 5); where the steps stall with a value more
    than 2 mm off, the shape model decodes again at the input moved by the
    miss and the steps run from there (:meth:`Generator.feedback`);
-5. optional refinement (:mod:`.refine`) towards the targets: given values with
+5. optional refinement (:mod:`.refine`) towards the targets, from the first
+   decoded body (step 2) or, for women (``REFINE_FROM_REGRESSION``), from step
+   4's vertex-regression body: given values with
    weight 4, predicted ones with weight 2 and only when missed by > 15 mm;
    a given back length shorter than cervicale - waist height, which no tape
    can be, is refined towards that drop (``_tapeable_back``) so that it does
@@ -29,8 +38,9 @@ model, the measurement model, the decoder's factorisations) so that each
    ``1 + EXTRA_REFINE_PASSES`` times, and no more once every given value is
    within ``MISS_WARNING_MM`` and a pass took less than ``PASS_MIN_GAIN`` off
    the objective.  Where a given value a tape can have is still missed by more
-   than ``MISS_WARNING_MM``, refinement runs again from the feedback body of
-   step 4 and the closer body is kept.
+   than ``MISS_WARNING_MM``, refinement runs again from the other start (the
+   decoded body's feedback body; from the regression's: the decoded body) and
+   the closer body is kept.
 
 Any input that passes validation (:func:`.keys.check_values` and the joint rules
 of :func:`.inputs.check_consistent`) yields a body: a decoded body that is
@@ -81,6 +91,14 @@ PREDICTED_OVERSHOOT_KG = 0.5
 MISS_WARNING_WEIGHT = 0.01  # a given weight missed by more than this share of it is named in the warnings
 CALIBRATION_STEPS = 2  # measurement-feedback steps (each one re-measure of the body, ~half a decode's cost)
 CALIBRATION_MAX_STEPS = 4  # ... and up to this many while a target is missed by more than MISS_WARNING_MM
+# Refinement starts from the vertex regression's fed-back body for women: on the first 40 held-out
+# ANSUR II women (all 26 given) 120 ms median against 283 from the decoded first body, as near, the
+# 4-given bodies' other 22 at 1.001 x the conditional Gaussian's error (1.046); on the synthetic test
+# split their shapes came out nearer the true bodies (docs/results.md).  Not for men: their refined
+# bodies took 520 ms against 277 (the map leaves the chest breadth to follow, and refinement then
+# pulls it ~38 mm; with a map taking it, 426 ms), and 4 given 1.053 x (1.010 from the decoded body).
+REFINE_FROM_REGRESSION = {"female": True, "male": False}
+QUICK_STEPS = 1  # span steps from the vertex regression's body (more while a target is missed by > 2 mm)
 CALIBRATION_DONE_MM = 0.5  # no further step once every target is this close
 CALIBRATION_SHARES = (1.0, 0.5, 0.25)  # shares of a feedback step tried in turn until one lands nearer
 # when the span steps leave a value missed by more than MISS_WARNING_MM: decode again at the input
@@ -117,7 +135,9 @@ class GeneratedBody:
     generator has a body density and a weight target (given or predicted);
     refined: {key: bool} whether refinement pulled the key (every given key; a
     predicted one only when the body missed it by more than 15 mm);
-    plausibility: recovery.Plausibility; timings: {step: seconds}.
+    plausibility: recovery.Plausibility; timings: {step: seconds};
+    start: the body the result grew from, "vertex regression" (the unrefined
+    default's quick body) or "shape model" (the block model's decoded body).
     """
 
     vertices: np.ndarray
@@ -129,6 +149,7 @@ class GeneratedBody:
     plausibility: object
     timings: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
+    start: str = "shape model"
 
     def misses(self, tolerance_mm: float = MISS_WARNING_MM, weight_share: float = MISS_WARNING_WEIGHT) -> dict:
         """{key: measured - target} (mm; weight kg) of the given keys missed by more than their tolerance.
@@ -165,6 +186,7 @@ class GeneratedBody:
             "plausibility": {"d2": pl.d2, "dof": pl.dof, "p": pl.p, "label": pl.label},
             "timings_ms": {k: round(v * 1000, 2) for k, v in self.timings.items()},
             "warnings": list(self.warnings),
+            "start": self.start,
         }
 
 
@@ -377,16 +399,28 @@ class Generator:
                 best = body
         return best
 
+    def _quick_body(self, values: np.ndarray, source: dict) -> tuple[np.ndarray, dict, float, float] | None:
+        """The vertex regression's body for ``values`` (26,) mm moved onto them by :meth:`calibrate`
+        (one span step, more while a target is missed by more than ``MISS_WARNING_MM``): (vertices,
+        measured {key: mm}, perf_counter time its first body was measured, the largest miss (mm) of
+        a given value a tape can have); None when the model has no regression or its body is
+        degenerate.  source: {key: "input" | "predicted"}."""
+        regression = self.shape.vertex_regression
+        if regression is None:
+            return None
+        got = _measured(regression.body(values))
+        if got is None:
+            return None
+        measured_at = time.perf_counter()
+        t, w = _feedback_aims(values, source)
+        vertices, measured = self.calibrate(t, got[0], got[1], w, got[2], steps=QUICK_STEPS)
+        return vertices, measured, measured_at, _reachable_miss(self, values, source, measured)
+
     def _feedback_body(self, values: np.ndarray, source: dict, vertices, measured: dict, gauges) -> tuple:
         """(vertices, measured): the body decoded for ``values`` (26,) mm moved onto them by :meth:`feedback`;
         source: {key: "input" | "predicted"} (given keys weigh more)."""
-        w = np.array([GIVEN_WEIGHT if source[k] == "input" else PREDICTED_WEIGHT for k in KEYS])
-        # a given back length no tape can be is aimed at the drop, as refinement aims it: pulled
-        # towards the asked value the feedback bent the other keys (held-out ANSUR II people whose
-        # back is below the drop: their other 25 missed by 0.61 / 1.98 mm on average, F / M; 0.22 / 0.32)
-        aims = dict(zip(KEYS, values))
-        aims.update(_tapeable_back(aims, source))
-        return self.feedback(values, np.array([aims[k] for k in KEYS]), vertices, measured, w, gauges)
+        aims, w = _feedback_aims(values, source)
+        return self.feedback(values, aims, vertices, measured, w, gauges)
 
     def _fed_back(self) -> np.ndarray:
         """(26,) float, 1 for the keys the feedback pulls, 0 for this sex's ``NO_FEEDBACK`` keys."""
@@ -423,11 +457,13 @@ class Generator:
         refine: run the refinement; refine_weight: include the weight (given or
         predicted) in it (False: the weight only conditions the prediction);
         calibrate: the measurement feedback (:meth:`calibrate`).  Default (None): without
-        refinement the feedback body is the result; with it, refinement starts from the
-        shape model's first body and refines the feedback body too when a given value a
-        tape can have is still missed by more than ``MISS_WARNING_MM``, keeping the closer
-        body.  True / False: refinement starts from the feedback body / the first body
-        (the paper's method) only.
+        refinement the vertex regression's body moved onto the targets is the result
+        (:meth:`_quick_body`; the decoded feedback body where it misses a given value by more
+        than 2 mm); with it, refinement starts from the shape model's first body (women:
+        from that regression body, ``REFINE_FROM_REGRESSION``) and refines the other start too
+        (the feedback body; the decoded body) when a given value a tape can have is still
+        missed by more than ``MISS_WARNING_MM``, keeping the closer body.  True / False: the decoded body with / without the feedback (with refinement:
+        refinement starts from the feedback body / the first body, the paper's method, only).
         """
         given = check_values(given)
         if WEIGHT in given and self.density is None:
@@ -447,21 +483,34 @@ class Generator:
         timings["shape_code"] = 0.0  # part of "decode" (decode_safely codes and decodes)
         values = np.array([pred.values[k] for k in KEYS])
         t2 = time.perf_counter()
-        vertices, measured, gauges, how = self._decode_safely(values)
-        t_cal = time.perf_counter()
-        first = (vertices, dict(measured), gauges)  # the shape model's body, for a second start
-        second_start = False
-        if calibrate is None:
-            # Refinement starts from the first body: on the synthetic test split (true shapes known)
-            # the refined women came out 12.6 mm (mean vertex distance) from their true bodies from
-            # it, 16.6 mm from the feedback body (which refinement then hardly moves; Hausdorff 1.23
-            # against 1.59 %), though faster (274 -> 155 ms median, 100 held-out ANSUR II women).
-            # Where a given value a tape can have is still missed, the feedback body is refined too.
-            calibrate = not refine
-            second_start = refine and how == "direct"
-        if calibrate and how == "direct":
-            vertices, measured = self._feedback_body(values, pred.source, vertices, measured, gauges)
-            gauges = None  # located on the first body, which calibration may have replaced
+        use_quick = calibrate is None and (not refine or REFINE_FROM_REGRESSION[self.sex])
+        quick = self._quick_body(values, pred.source) if use_quick else None
+        first = None  # the shape model's first body (vertices, measured, gauges), for a second start
+        if quick is not None and (refine or quick[3] <= MISS_WARNING_MM):
+            vertices, measured, t_cal, _ = quick
+            gauges, how, start = None, "direct", "vertex regression"
+            second_start = refine  # from the decoded body, where a given value is still missed
+            timings["regression"] = t_cal - t2  # its body and the first measure; no decode
+            t2 = t_cal
+        else:
+            vertices, measured, gauges, how = self._decode_safely(values)
+            t_cal = time.perf_counter()
+            first = (vertices, dict(measured), gauges)
+            start, second_start = "shape model", False
+            if calibrate is None:
+                # Refinement starts from the first body: on the synthetic test split (true shapes known)
+                # the refined women came out 12.6 mm (mean vertex distance) from their true bodies from
+                # it, 16.6 mm from the feedback body (which refinement then hardly moves; Hausdorff 1.23
+                # against 1.59 %), though faster (274 -> 155 ms median, 100 held-out ANSUR II women).
+                # Where a given value a tape can have is still missed, the feedback body is refined too.
+                calibrate = not refine
+                second_start = refine and how == "direct"
+            if calibrate and how == "direct":
+                vertices, measured = self._feedback_body(values, pred.source, vertices, measured, gauges)
+                gauges = None  # located on the first body, which calibration may have replaced
+            if quick is not None and quick[3] < _reachable_miss(self, values, pred.source, measured):
+                # the regression's body missed a given value by more than 2 mm, and the decoded one more
+                vertices, measured, start = quick[0], quick[1], "vertex regression"
         timings["decode"] = t_cal - t2
         timings["calibrate"] = time.perf_counter() - t_cal
         if with_mass:
@@ -597,13 +646,16 @@ class Generator:
                 # II men that refinement from the first body left > 5 mm off (nine chest breadths
                 # 7-22 mm wide on large chests, a buttock height 19.5 mm low) all came within 2 mm
                 # from the feedback body.
-                other, other_measured = self._feedback_body(values, pred.source, *first)
-                gauges = None
+                if first is None:  # refined from the regression's body: the other start is the decoded one
+                    other, other_measured, gauges, other_how = self._decode_safely(values)
+                else:
+                    other, other_measured = self._feedback_body(values, pred.source, *first)
+                    gauges, other_how = None, how
                 if with_mass:
                     other_measured[WEIGHT] = self.mass(other, other_measured)
                 other, other_measured = refine_from(other, other_measured)
                 if objective(other_measured, given_targets) < objective(measured, given_targets):
-                    vertices, measured = other, other_measured
+                    vertices, measured, start, how = other, other_measured, "shape model", other_how
             margin = {k: 0.1 if k == WEIGHT else 0.5 for k in keys}  # kg / mm inside the band's edge
             refined = {
                 k: k in rkeys and (source[k] == "input" or abs(measured[k] - pred.values[k]) >= slack[k] - margin[k])
@@ -638,6 +690,7 @@ class Generator:
             pl,
             timings,
             warnings,
+            start,
         )
         body.warnings.extend(miss_warnings(body))
         return body
@@ -701,6 +754,26 @@ def _tapeable_back(targets: dict, source: dict) -> dict:
     if source.get(key) != "input" or drop is None or targets[key] >= drop:  # a given key is a target
         return {}
     return {key: drop}
+
+
+def _feedback_aims(values: np.ndarray, source: dict) -> tuple[np.ndarray, np.ndarray]:
+    """((26,) mm aims, (26,) weights) of the measurement feedback for targets ``values`` (26,) mm;
+    source: {key: "input" | "predicted"} (given keys weigh more)."""
+    w = np.array([GIVEN_WEIGHT if source[k] == "input" else PREDICTED_WEIGHT for k in KEYS])
+    # a given back length no tape can be is aimed at the drop, as refinement aims it: pulled
+    # towards the asked value the feedback bent the other keys (held-out ANSUR II people whose
+    # back is below the drop: their other 25 missed by 0.61 / 1.98 mm on average, F / M; 0.22 / 0.32)
+    aims = dict(zip(KEYS, values))
+    aims.update(_tapeable_back(aims, source))
+    return np.array([aims[k] for k in KEYS]), w
+
+
+def _reachable_miss(gen: Generator, values: np.ndarray, source: dict, measured: dict) -> float:
+    """The largest miss (mm) of ``measured`` against a given value of ``values`` (26,) mm that a tape
+    can have and the feedback pulls: not a back length below the drop, not a ``NO_FEEDBACK`` key."""
+    t, _ = _feedback_aims(values, source)
+    pulled = gen._fed_back() * (t == values) * np.array([source[k] == "input" for k in KEYS])
+    return float(np.max(pulled * np.abs(np.array([measured[k] for k in KEYS]) - t)))
 
 
 def _without_weight(pred):

@@ -18,15 +18,15 @@ further than that, the first change of a key) is decoded exactly and
 becomes the new anchor.  :meth:`Preview.exact` decodes exactly.
 
 The body at rest (:meth:`Preview.settled`, live mode's once the values are
-still) is ``Generator.generate(given, refine=False)``'s: the shape-model body
-moved onto its targets by the measurement feedback (:meth:`.generate.Generator.feedback`),
-the body the command line's ``generate --no-refine`` makes.  Its offset from the
-shape-model body there is kept and added to every body until the next one at
-rest (a drag, a lock toggled, another key set), so the body does not first fall
-back by the feedback's few millimetres (up to centimetres far from the
-population) and then snap again: the feedback changes smoothly with the 26
-values, whichever of them are given, and the body at rest replaces the
-estimate once they are still.
+still) is ``Generator.generate(given, refine=False)``'s: the vertex regression's
+body (or, where that misses, the shape-model body) moved onto its targets by the
+measurement feedback (:meth:`.generate.Generator.calibrate`), the body the command
+line's ``generate --no-refine`` makes.  Its offset from the shape-model body there
+is kept and added to every body until the next one at rest (a drag, a lock
+toggled, another key set), so the body does not first fall back by the offset's
+millimetres (up to centimetres far from the population) and then snap again: the
+offset changes smoothly with the 26 values, whichever of them are given, and the
+body at rest replaces the estimate once they are still.
 """
 
 from __future__ import annotations
@@ -102,9 +102,8 @@ class Preview:
         return x
 
     def settled(self, given: dict, owner=None):
-        """The body at rest for ``given``: a :class:`.generate.GeneratedBody`, unrefined, with the
-        measurement feedback (``Generator.generate(given, refine=False)``; its ``measured`` values
-        are that body's).  Its offset from the shape-model body is added to the next bodies
+        """The body at rest for ``given``: a :class:`.generate.GeneratedBody`, unrefined
+        (``Generator.generate(given, refine=False)``; its ``measured`` values are that body's).  Its offset from the shape-model body is added to the next bodies
         (:meth:`body`); ``owner`` as in :meth:`seed`."""
         body = self.generator.generate(given, refine=False)
         self.seed(given, body.vertices, owner)

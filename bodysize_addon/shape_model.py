@@ -15,7 +15,9 @@ stored in reduced-rank form); the population's measurement model under the
 prefix ``mm_`` (see :mod:`.recovery`); training metadata; and, optionally,
 ``span_jacobian`` (13380, 3, 26) float32, metres per mm: how the decoded body
 moves per mm of each input at the mean input (:mod:`.calibration`; a file
-without it gets it computed on first use).
+without it gets it computed on first use); and, optionally, the direct vertex
+regression of the same training bodies under the prefix ``vr_``
+(:mod:`.vertex_regression`: the unrefined path's quick first body).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from .encoding import CODE_SIZE
 from .errors import BodysizeError
 from .keys import KEYS, check_sex
 from .selection import fit_selected
+from .vertex_regression import VertexRegression
 
 FORMAT_VERSION = 2
 EXPLAINED_VARIANCE = 0.9995  # per-region PCA keeps this fraction of the training variance
@@ -81,6 +84,8 @@ class ShapeModel:
     meta: training metadata (JSON-serialisable).
     jacobian: (13380, 3, 26) float32 metres per mm or None: the span Jacobian
     (:func:`.calibration.span_jacobian`).
+    vertex_regression: :class:`.vertex_regression.VertexRegression` of the training
+    bodies, or None (a file trained without one).
     """
 
     sex: str
@@ -91,6 +96,7 @@ class ShapeModel:
     measurement_arrays: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
     jacobian: np.ndarray | None = None
+    vertex_regression: VertexRegression | None = None
 
     def __post_init__(self):
         count = np.zeros(self.n_triangles)
@@ -138,6 +144,8 @@ class ShapeModel:
             arrays[f"r{i}_explained"] = r.explained
         if self.jacobian is not None:
             arrays["span_jacobian"] = np.asarray(self.jacobian, dtype=np.float32)
+        if self.vertex_regression is not None:
+            arrays.update(self.vertex_regression.to_arrays())
         arrays.update(self.measurement_arrays)
         return arrays
 
@@ -178,6 +186,7 @@ class ShapeModel:
                 measurement_arrays={k: v for k, v in a.items() if k.startswith("mm_")},
                 meta=json.loads(str(a["meta"])),
                 jacobian=a.get("span_jacobian"),
+                vertex_regression=VertexRegression.from_arrays(a),
             )
         except KeyError as exc:
             raise BodysizeError(f"{path}: shape model is missing {exc}") from None

@@ -153,6 +153,7 @@ def train_from_meshes(
         measurements[i] = [m[k] for k in KEYS]
     say(0.4, f"encoding {n} meshes")
     codes = encode_many(vertices)
+    regression = _vertex_regression(sex, measurements, vertices)
     del vertices
     regions = region_triangles()
     done = [0]
@@ -164,6 +165,7 @@ def train_from_meshes(
     say(0.5, "fitting regions")
     model = train_shape_model(sex, codes, measurements, regions, progress=region_progress)
     del codes
+    model.vertex_regression = regression
     if rows is not None:
         mm = MeasurementModel.fit(rows, label=f"survey {Path(measurements_csv).name}")
     elif n >= len(KEYS) + 2:
@@ -216,6 +218,7 @@ def train(sex: str, population_path, measurements_csv=None, seed: int = 0, progr
     say(f"encoded in {time.perf_counter() - t0:.1f} s")
     model = train_shape_model(sex, codes, measurements, region_triangles(), progress=say, seed=seed)
     del codes
+    model.vertex_regression = _vertex_regression(sex, measurements, vertices[train_idx])
     mm = survey or MeasurementModel.fit(measurements, label=f"population {Path(population_path).name}")
     model.measurement_arrays = mm.to_arrays(prefix="mm_")
     model.meta = {
@@ -233,6 +236,25 @@ def train(sex: str, population_path, measurements_csv=None, seed: int = 0, progr
     _with_jacobian(model)
     say(f"trained in {time.perf_counter() - t0:.1f} s")
     return model
+
+
+def _vertex_regression(sex: str, measurements: np.ndarray, vertices: np.ndarray):
+    """The :class:`.vertex_regression.VertexRegression` of training bodies (n, 13380, 3) metres with
+    their measurements (n, 26) mm, each body placed on the floor as generated bodies are; None for
+    too few bodies (fewer than 28 meshes: the unrefined path then decodes).
+
+    It does not take this sex's ``generate.NO_FEEDBACK`` keys, as the feedback does not pull them:
+    no training man has ANSUR's chest breadth at his chest girth, and taking it the map narrowed
+    the chest, missing held-out men's chest girth by 22.0 mm on average (7.2 mm without it; the
+    first 150 held-out men: the unrefined body 0.68 x the time, the other 25 keys the same, the
+    chest breadth 27.5 -> 38.2 mm off)."""
+    from .generate import NO_FEEDBACK, place_on_floor
+    from .vertex_regression import VertexRegression
+
+    if len(measurements) <= len(KEYS) + 1:
+        return None
+    placed = np.stack([place_on_floor(v) for v in vertices])
+    return VertexRegression.fit(measurements, placed, ignored=NO_FEEDBACK[sex])
 
 
 def _with_jacobian(model) -> None:

@@ -119,10 +119,16 @@ def evaluate_sex(sex: str, quick: bool, progress) -> dict:
     progress(f"{sex}: baselines trained in {time.perf_counter() - t0:.0f} s")
 
     # "no refinement" is the paper's row (one decode of the regression's code, like the
-    # baselines); the product's default without refinement adds the measurement feedback
+    # baselines); "+ feedback" adds the measurement feedback to it (the no-refinement default
+    # until 2026-12-18); the default now grows from the vertex regression's body instead
+    # "refined (default)" starts from the vertex regression's body for women, from the decoded one
+    # for men (generate.REFINE_FROM_REGRESSION); "block, refined" is the paper's start alone (no second start)
     methods = {
-        "block, refined": [],
-        "block, no refinement + feedback (--no-refine default)": [],
+        "refined (default)": [],
+        "block, refined (from the decoded body)": [],
+        "vertex regression + feedback (--no-refine default)": [],
+        "block, no refinement + feedback": [],
+        "vertex regression alone": [],
         "block, no refinement": [],
     }
     methods.update({b.name: [] for b in baselines})
@@ -133,12 +139,17 @@ def evaluate_sex(sex: str, quick: bool, progress) -> dict:
         ref = place_on_floor(v_ref)
         body = gen.generate(given, refine=True)
         timings.append(body.timings["total"])
-        fed = gen.generate(given, refine=False)
-        timings_fed.append(fed.timings["total"])
+        block = gen.generate(given, refine=True, calibrate=False)
+        unrefined = gen.generate(given, refine=False)  # (not `quick`: that is the --quick flag)
+        timings_fed.append(unrefined.timings["total"])
+        fed = gen.generate(given, refine=False, calibrate=True)
         plain = gen.body_from_values(m_ref)
         outs = {
-            "block, refined": body.vertices,
-            "block, no refinement + feedback (--no-refine default)": fed.vertices,
+            "refined (default)": body.vertices,
+            "block, refined (from the decoded body)": block.vertices,
+            "vertex regression + feedback (--no-refine default)": unrefined.vertices,
+            "block, no refinement + feedback": fed.vertices,
+            "vertex regression alone": place_on_floor(gen.shape.vertex_regression.body(m_ref)),
             "block, no refinement": plain,
         }
         for b in baselines:
@@ -158,7 +169,7 @@ def evaluate_sex(sex: str, quick: bool, progress) -> dict:
         haus = [s[0] for s in shapes[name]]
         pv = [s[1] for s in shapes[name]]
         rows.append(_row(name, err, rel, haus, pv))
-    refined_err = np.abs(np.array(methods["block, refined"]) - M_test)
+    refined_err = np.abs(np.array(methods["refined (default)"]) - M_test)
     per_key = {k: float(refined_err[:, j].mean()) for j, k in enumerate(KEYS)}
     per_key_max = {k: float(refined_err[:, j].max()) for j, k in enumerate(KEYS)}
 
@@ -255,7 +266,7 @@ def write_markdown(results: list[dict], path: Path, command: str) -> None:
         lines += [
             "",
             f"Median generate time with refinement: {r['generate_ms_median']:.0f} ms; without refinement"
-            f" (with the span feedback): {r.get('generate_fed_ms_median', float('nan')):.0f} ms.",
+            f" (the vertex regression with the span feedback, the default): {r.get('generate_fed_ms_median', float('nan')):.0f} ms.",
             "",
             f"Block model ({r['model_mb']:.1f} MB): per region the PCA components kept (explained variance"
             " 99.95 %, at most 120), the rank of the stored map, and the measurements the regression keeps"

@@ -109,8 +109,9 @@ def evaluate_sex(
     the slow part).
     """
     from bodysize_addon.ansur import read_ansur_split
-    from bodysize_addon.generate import Generator
+    from bodysize_addon.generate import Generator, place_on_floor
     from bodysize_addon.inputs import back_drop
+    from bodysize_addon.measure import measure
 
     check_sex(sex)
     rows = read_ansur_split(sex, "test")
@@ -119,6 +120,7 @@ def evaluate_sex(
     gen = Generator(sex, model, measurement_model="ansur")
     gen.generate(dict(zip(KEYS, rows[0])), refine=False)  # warm-up: decoder and refiner set-up
     plain_err, cal_err, ref_err, t_plain, t_cal, t_ref, failures = [], [], [], [], [], [], []
+    reg_err, dec_err, t_reg, t_dec, starts = [], [], [], [], []  # the regression alone; the decoded feedback body
     short_back = []  # refined people whose back length is below cervicale - waist height (no tape is)
     four_body, four_gauss = [], []
     others = [k for k in KEYS if k not in FOUR]
@@ -133,6 +135,16 @@ def evaluate_sex(
             cal = gen.generate(given, refine=False)
             t_cal.append(time.perf_counter() - t0)
             cal_err.append([cal.measured[k] - given[k] for k in KEYS])
+            starts.append(cal.start)
+            if gen.shape.vertex_regression is not None:
+                t0 = time.perf_counter()
+                alone = measure(place_on_floor(gen.shape.vertex_regression.body(row)), upright=False)
+                t_reg.append(time.perf_counter() - t0)
+                reg_err.append([alone[k] - given[k] for k in KEYS])
+            t0 = time.perf_counter()
+            dec = gen.generate(given, refine=False, calibrate=True)
+            t_dec.append(time.perf_counter() - t0)
+            dec_err.append([dec.measured[k] - given[k] for k in KEYS])
             slow = n_refine is None or i < n_refine
             if refine and slow:
                 body = gen.generate(given, refine=True)
@@ -156,7 +168,9 @@ def evaluate_sex(
         "model": str(getattr(gen.shape, "meta", {}).get("population", "")),
         "measurement_model": gen.measurements.label,
     }
-    for name, err, times in (("plain", plain_err, t_plain), ("calibrated", cal_err, t_cal)):
+    out["from_regression"] = float(np.mean([st == "vertex regression" for st in starts])) if starts else 0.0
+    parts = (("plain", plain_err, t_plain), ("calibrated", cal_err, t_cal), ("decoded_fed", dec_err, t_dec))
+    for name, err, times in parts + ((("regression", reg_err, t_reg),) if reg_err else ()):
         P = np.abs(np.array(err))
         out[name] = {
             "mean": float(P.mean()),
@@ -237,13 +251,33 @@ def markdown(results: list[dict], command: str, baseline: list[dict] | None = No
         "",
     )
     row(
-        "all 26 given, no refinement (+ span feedback, the default): mean abs error (mm)",
+        "all 26 given, vertex regression alone (one product): mean abs error (mm)",
+        lambda r: f"{r['regression']['mean']:.2f}",
+        "",
+    )
+    row(
+        "all 26 given, vertex regression alone: max (mm, key)",
+        lambda r: f"{r['regression']['max']:.1f} ({r['regression']['max_key']})",
+        "",
+    )
+    row(
+        "all 26 given, no refinement (the default: vertex regression + span feedback): mean abs error (mm)",
         lambda r: f"{r['calibrated']['mean']:.2f}",
         "≤ 3.0",
     )
     row(
-        "all 26 given, no refinement (+ feedback): max (mm, key)",
+        "all 26 given, no refinement (the default): max (mm, key)",
         lambda r: f"{r['calibrated']['max']:.1f} ({r['calibrated']['max_key']})",
+        "",
+    )
+    row(
+        "… bodies grown from the vertex regression (the others: the decoded body, closer)",
+        lambda r: f"{100 * r['from_regression']:.1f} %",
+        "",
+    )
+    row(
+        "all 26 given, decoded body + span feedback (the default until 2026-12-18): mean abs error (mm)",
+        lambda r: f"{r['decoded_fed']['mean']:.2f}",
         "",
     )
     row(
@@ -274,7 +308,17 @@ def markdown(results: list[dict], command: str, baseline: list[dict] | None = No
     row("all 26 given, refined: bodies missing a value by > 5 mm", lambda r: str(r["refined"]["over_5mm"]), "")
     row("all 26 given, refined: mean abs error (mm)", lambda r: f"{r['refined']['mean']:.2f}", "")
     row("generate, shape model alone (one decode): median (ms)", lambda r: f"{r['plain']['ms_median']:.0f}", "")
-    row("generate, no refinement (+ feedback): median (ms)", lambda r: f"{r['calibrated']['ms_median']:.0f}", "≤ 60")
+    row(
+        "vertex regression alone (product and measure): median (ms)",
+        lambda r: f"{r['regression']['ms_median']:.0f}",
+        "",
+    )
+    row("generate, no refinement (the default): median (ms)", lambda r: f"{r['calibrated']['ms_median']:.0f}", "≤ 60")
+    row(
+        "generate, decoded body + span feedback: median (ms)",
+        lambda r: f"{r['decoded_fed']['ms_median']:.0f}",
+        "",
+    )
     row("generate, refined: median (ms)", lambda r: f"{r['refined']['ms_median']:.0f}", "≤ 300")
     row(
         "4 given (stature, chest, waist, hip): other 22, body mean abs error (mm)",
@@ -303,7 +347,7 @@ def markdown(results: list[dict], command: str, baseline: list[dict] | None = No
             lines.append(f"{r['sex']} failure: held-out #{f['test_index']}: {f['error']}")
     lines += [
         "",
-        "Per-measurement mean / max absolute error without refinement (all 26 given, with the span feedback, mm):",
+        "Per-measurement mean / max absolute error without refinement (all 26 given, the default body, mm):",
         "",
         "| key | female mean | female max | male mean | male max |",
         "|---|---:|---:|---:|---:|",
@@ -385,10 +429,11 @@ _GENERATORS: dict = {}  # per process: one Generator per sex for the whole sweep
 
 
 def sweep(
-    refine: bool = False, limit: int | None = None, progress=_say, workers: int = 1
+    refine: bool = False, limit: int | None = None, progress=_say, workers: int = 1, sexes=SEXES
 ) -> tuple[list[dict], dict[str, np.ndarray]]:
-    """Generate every ANSUR II person (all 26 given).  Returns ([{sex, row, error}] of failures and,
-    refined, > 5 mm misses; {sex: (n, 3) worst miss mm, its key, back below the drop} per body made).
+    """Generate every ANSUR II person (all 26 given) of ``sexes``.  Returns ([{sex, row, error}] of
+    failures and, refined, > 5 mm misses; {sex: (n, 3) worst miss mm, its key, back below the drop}
+    per body made).
 
     ``workers`` > 1: that many spawned processes, each taking ``SWEEP_CHUNK`` people at a time.
     """
@@ -396,12 +441,12 @@ def sweep(
     from bodysize_addon.parallel import in_processes
 
     tasks = []
-    for sex in SEXES:
+    for sex in sexes:
         rows = read_ansur(sex)[:limit]
         tasks += [(sex, s, rows[s : s + SWEEP_CHUNK]) for s in range(0, len(rows), SWEEP_CHUNK)]
     total = sum(len(t[2]) for t in tasks)
     out, done, t0 = [], 0, time.perf_counter()
-    made = {sex: [] for sex in SEXES}
+    made = {sex: [] for sex in sexes}
 
     def report(n_people):
         rate = n_people / (time.perf_counter() - t0)
@@ -532,6 +577,7 @@ def main(argv=None) -> int:
     s.add_argument("--refine", action="store_true", help="also refine (and list misses > 5 mm)")
     s.add_argument("--limit", type=int, default=None, help="first N people per sex")
     s.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    s.add_argument("--sex", choices=SEXES, default=None, help="one sex only (default both)")
     j = sub.add_parser("render", help="real-people section from evaluate --json files (one per sex)")
     j.add_argument("json_files", nargs="+")
     j.add_argument("--command", required=True, help="the evaluate command line to name in the docs")
@@ -580,7 +626,8 @@ def main(argv=None) -> int:
             if args.write_docs:
                 write_docs(section)
         elif args.cmd == "sweep":
-            problems, made = sweep(args.refine, args.limit, workers=args.workers)
+            sexes = (args.sex,) if args.sex else SEXES
+            problems, made = sweep(args.refine, args.limit, workers=args.workers, sexes=sexes)
             for p_ in problems:
                 print(f"{p_['sex']} row {p_['row']}: {p_['error']}")
             for sex, rows_made in made.items():

@@ -10,11 +10,11 @@ A live reshape is the shape model without refinement and without measuring:
 a :class:`..bodysize_addon.preview.Preview` of the generator (the exact
 shape-model body where it must decode, its linearisation around the last
 exact body where a dragged value stays near it, plus the last body at rest's
-measurement-feedback offset), then :func:`.update.plan` / :func:`.update.apply`
+offset from the shape-model body), then :func:`.update.plan` / :func:`.update.apply`
 (mesh, shape keys, rig).  The work that can wait is done once the values have
 been still for :data:`SETTLE_S` seconds: the body at rest is the unrefined
-body of Generate (``Generator.generate(refine=False)``: the shape-model body
-moved onto its targets by the measurement feedback, ~0.15 s), and the
+body of Generate (``Generator.generate(refine=False)``: the vertex regression's
+body moved onto its targets by the measurement feedback, ~0.07-0.1 s), and the
 measurement set ``obj["bodysize"]`` (its measured values) and the tape lines
 are brought up to date.  A locked weight (kg) conditions the prediction like
 any locked value; without refinement the body is not pulled onto it, so the

@@ -105,7 +105,7 @@ def test_far_from_the_model_s_mean_a_shorter_step_still_brings_the_body_nearer(f
 
     given = dict(zip(KEYS, map(float, read_ansur_split("female", "test")[146])))
     first = female.generate(given, refine=False, calibrate=False)
-    body = female.generate(given, refine=False)
+    body = female.generate(given, refine=False, calibrate=True)  # the shape model's body, fed back
     miss_first = np.mean([abs(first.measured[k] - given[k]) for k in KEYS])
     miss = np.mean([abs(body.measured[k] - given[k]) for k in KEYS])
     assert miss_first > 15.0 and miss < 5.0, (miss_first, miss)

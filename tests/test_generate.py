@@ -150,8 +150,9 @@ def test_measurements_file_with_the_other_sex_is_refused(tmp_path, capsys):
 
 def test_without_refinement_span_feedback_brings_real_people_onto_their_values():
     """Held-out ANSUR II women, all 26 given: the shape model's first body misses them by several mm;
-    the default no-refinement body (the body moved along the model's span fields, re-measured) is
-    within a fraction of a mm on average, and never further than the first."""
+    its feedback body (the body moved along the model's span fields, re-measured; ``calibrate=True``,
+    the unrefined default before the vertex regression) is within a fraction of a mm on average, and
+    never further than the first."""
     import numpy as np
 
     from bodysize_addon.ansur import read_ansur_split
@@ -162,7 +163,7 @@ def test_without_refinement_span_feedback_brings_real_people_onto_their_values()
     for row in read_ansur_split("female", "test")[:3]:
         given = dict(zip(KEYS, row))
         first = gen.generate(given, refine=False, calibrate=False)
-        body = gen.generate(given, refine=False)
+        body = gen.generate(given, refine=False, calibrate=True)
         before.append(np.mean([abs(first.measured[k] - given[k]) for k in KEYS]))
         after.append(np.mean([abs(body.measured[k] - given[k]) for k in KEYS]))
         assert after[-1] <= before[-1] + 1e-9
@@ -185,7 +186,7 @@ def test_feedback_leaves_a_key_no_training_body_can_have_alone():
     rows = read_ansur_split("male", "test")
     for i in (31, 39):
         given = dict(zip(KEYS, map(float, rows[i])))
-        body = gen.generate(given, refine=False)
+        body = gen.generate(given, refine=False, calibrate=True)
         others = [abs(body.measured[k] - given[k]) for k in KEYS if k != "chest_breadth"]
         assert np.mean(others) < 0.5, (i, np.mean(others))
         assert abs(body.measured["chest_breadth"] - given["chest_breadth"]) < 13.0
@@ -200,7 +201,7 @@ def test_a_key_no_training_body_can_have_does_not_choose_the_feedback_body():
     from bodysize_addon.generate import Generator
 
     given = dict(zip(KEYS, map(float, read_ansur_split("male", "test")[231])))
-    body = Generator("male").generate(given, refine=False)
+    body = Generator("male").generate(given, refine=False, calibrate=True)
     misses = {k: round(body.measured[k] - given[k], 1) for k in KEYS if k != "chest_breadth"}
     assert max(map(abs, misses.values())) < 20.0, misses
 
@@ -220,7 +221,7 @@ def test_where_the_span_steps_stall_the_model_decodes_again(monkeypatch):
     decodes = []
     usable = gen._usable_body
     monkeypatch.setattr(gen, "_usable_body", lambda v, *a: decodes.append(np.array(v)) or usable(v, *a))
-    body = gen.generate(given, refine=False)
+    body = gen.generate(given, refine=False, calibrate=True)
     misses = {k: round(body.measured[k] - given[k], 2) for k in KEYS if k != "chest_breadth"}
     assert max(map(abs, misses.values())) < 1.0, misses
     assert len(decodes) == 2  # the first body and one more: the first share was enough
