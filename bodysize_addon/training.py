@@ -28,6 +28,9 @@ from .keys import KEYS, check_sex
 TEST_FRACTION = 0.1
 CHUNK = 60  # bodies per worker task: a few seconds of work, ~10 MB of vertices to send
 MIN_MESHES = 10  # fewer cannot support a per-region PCA; a useful model needs hundreds
+# fewer training bodies get no vertex regression: its 27 coefficients per coordinate would be fitted
+# to hardly more bodies than that (30 meshes leave 3 degrees of freedom), and its body is a guess
+REGRESSION_MIN_BODIES = 100
 POPULATION_ARRAYS = ("vertices", "sex", "seed")
 
 
@@ -153,7 +156,7 @@ def train_from_meshes(
         measurements[i] = [m[k] for k in KEYS]
     say(0.4, f"encoding {n} meshes")
     codes = encode_many(vertices)
-    regression = _vertex_regression(sex, measurements, vertices)
+    regression = _vertex_regression(sex, measurements, vertices, align=True)
     del vertices
     regions = region_triangles()
     done = [0]
@@ -238,10 +241,13 @@ def train(sex: str, population_path, measurements_csv=None, seed: int = 0, progr
     return model
 
 
-def _vertex_regression(sex: str, measurements: np.ndarray, vertices: np.ndarray):
+def _vertex_regression(sex: str, measurements: np.ndarray, vertices: np.ndarray, align: bool = False):
     """The :class:`.vertex_regression.VertexRegression` of training bodies (n, 13380, 3) metres with
     their measurements (n, 26) mm, each body placed on the floor as generated bodies are; None for
-    too few bodies (fewer than 28 meshes: the unrefined path then decodes).
+    fewer than ``REGRESSION_MIN_BODIES`` bodies (the unrefined path then decodes).  ``align``: turn
+    each body onto the template about Z first (meshes a user trains on may face anywhere; the
+    block model's codes do not see a turn, a map to vertices does); a population is made in the
+    template's frame.
 
     It does not take this sex's ``generate.NO_FEEDBACK`` keys, as the feedback does not pull them:
     no training man has ANSUR's chest breadth at his chest girth, and taking it the map narrowed
@@ -251,8 +257,12 @@ def _vertex_regression(sex: str, measurements: np.ndarray, vertices: np.ndarray)
     from .generate import NO_FEEDBACK, place_on_floor
     from .vertex_regression import VertexRegression
 
-    if len(measurements) <= len(KEYS) + 1:
+    if len(measurements) < REGRESSION_MIN_BODIES:
         return None
+    if align:
+        from .definitions import get_measurer
+
+        vertices = [get_measurer().align(np.asarray(v, dtype=np.float64))[0] for v in vertices]
     placed = np.stack([place_on_floor(v) for v in vertices])
     return VertexRegression.fit(measurements, placed, ignored=NO_FEEDBACK[sex])
 

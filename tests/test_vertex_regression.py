@@ -142,3 +142,25 @@ def test_women_are_refined_from_the_regression_men_from_the_decoded_body():
         assert body.start == start
         aims = {**given, **_tapeable_back(given, body.source)}
         assert max(abs(body.measured[k] - aims[k]) for k in KEYS) <= 2.0
+
+
+def test_meshes_that_face_anywhere_are_turned_onto_the_template_first(template):
+    """A user's training meshes may face any way: turned onto the template about Z before the fit,
+    the regression's body faces -Y as the template does (an average of turned bodies is no body)."""
+    from bodysize_addon.generate import place_on_floor
+    from bodysize_addon.training import REGRESSION_MIN_BODIES, _vertex_regression
+
+    rng = np.random.default_rng(3)
+    n = REGRESSION_MIN_BODIES
+    scale = rng.uniform(0.9, 1.1, n)
+    turn = rng.uniform(-np.pi, np.pi, n)
+    c, s = np.cos(turn), np.sin(turn)
+    rot = np.zeros((n, 3, 3))
+    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
+    bodies = np.einsum("nij,vj->nvi", rot, template.vertices) * scale[:, None, None]
+    values = 1000.0 + rng.standard_normal((n, len(KEYS)))
+    values[:, 0] = 1700.0 * scale  # the stature follows the scale
+    reg = _vertex_regression("female", values, bodies, align=True)
+    want = place_on_floor(template.vertices * scale.mean())
+    assert np.abs(reg.body(values.mean(axis=0)) - want).max() < 1e-4  # metres
+    assert _vertex_regression("female", values[: n - 1], bodies[: n - 1], align=True) is None
