@@ -414,7 +414,14 @@ class Generator:
         measured_at = time.perf_counter()
         t, w = _feedback_aims(values, source)
         vertices, measured = self.calibrate(t, got[0], got[1], w, got[2], steps=QUICK_STEPS)
-        return vertices, measured, measured_at, _reachable_miss(self, values, source, measured)
+        return vertices, measured, measured_at, self._reachable_miss(values, source, measured)
+
+    def _reachable_miss(self, values: np.ndarray, source: dict, measured: dict) -> float:
+        """The largest miss (mm) of ``measured`` against a given value of ``values`` (26,) mm that a
+        tape can have and the feedback pulls: not a back length below the drop, not a ``NO_FEEDBACK`` key."""
+        t, _ = _feedback_aims(values, source)
+        pulled = self._fed_back() * (t == values) * np.array([source[k] == "input" for k in KEYS])
+        return float(np.max(pulled * np.abs(np.array([measured[k] for k in KEYS]) - t)))
 
     def _feedback_body(self, values: np.ndarray, source: dict, vertices, measured: dict, gauges) -> tuple:
         """(vertices, measured): the body decoded for ``values`` (26,) mm moved onto them by :meth:`feedback`;
@@ -462,8 +469,9 @@ class Generator:
         than 2 mm); with it, refinement starts from the shape model's first body (women:
         from that regression body, ``REFINE_FROM_REGRESSION``) and refines the other start too
         (the feedback body; the decoded body) when a given value a tape can have is still
-        missed by more than ``MISS_WARNING_MM``, keeping the closer body.  True / False: the decoded body with / without the feedback (with refinement:
-        refinement starts from the feedback body / the first body, the paper's method, only).
+        missed by more than ``MISS_WARNING_MM``, keeping the closer body.  True / False: the
+        decoded body with / without the feedback (with refinement: refinement starts from the
+        feedback body / the first body, the paper's method, only).
         """
         given = check_values(given)
         if WEIGHT in given and self.density is None:
@@ -508,7 +516,7 @@ class Generator:
             if calibrate and how == "direct":
                 vertices, measured = self._feedback_body(values, pred.source, vertices, measured, gauges)
                 gauges = None  # located on the first body, which calibration may have replaced
-            if quick is not None and quick[3] < _reachable_miss(self, values, pred.source, measured):
+            if quick is not None and quick[3] < self._reachable_miss(values, pred.source, measured):
                 # the regression's body missed a given value by more than 2 mm, and the decoded one more
                 vertices, measured, start = quick[0], quick[1], "vertex regression"
         timings["decode"] = t_cal - t2
@@ -766,14 +774,6 @@ def _feedback_aims(values: np.ndarray, source: dict) -> tuple[np.ndarray, np.nda
     aims = dict(zip(KEYS, values))
     aims.update(_tapeable_back(aims, source))
     return np.array([aims[k] for k in KEYS]), w
-
-
-def _reachable_miss(gen: Generator, values: np.ndarray, source: dict, measured: dict) -> float:
-    """The largest miss (mm) of ``measured`` against a given value of ``values`` (26,) mm that a tape
-    can have and the feedback pulls: not a back length below the drop, not a ``NO_FEEDBACK`` key."""
-    t, _ = _feedback_aims(values, source)
-    pulled = gen._fed_back() * (t == values) * np.array([source[k] == "input" for k in KEYS])
-    return float(np.max(pulled * np.abs(np.array([measured[k] for k in KEYS]) - t)))
 
 
 def _without_weight(pred):

@@ -103,8 +103,9 @@ class Preview:
 
     def settled(self, given: dict, owner=None):
         """The body at rest for ``given``: a :class:`.generate.GeneratedBody`, unrefined
-        (``Generator.generate(given, refine=False)``; its ``measured`` values are that body's).  Its offset from the shape-model body is added to the next bodies
-        (:meth:`body`); ``owner`` as in :meth:`seed`."""
+        (``Generator.generate(given, refine=False)``; its ``measured`` values are that body's).  Its
+        offset from the shape-model body is added to the next bodies (:meth:`body`); ``owner`` as
+        in :meth:`seed`."""
         body = self.generator.generate(given, refine=False)
         self.seed(given, body.vertices, owner)
         return body

@@ -118,11 +118,11 @@ def evaluate_sex(sex: str, quick: bool, progress) -> dict:
     del codes
     progress(f"{sex}: baselines trained in {time.perf_counter() - t0:.0f} s")
 
-    # "no refinement" is the paper's row (one decode of the regression's code, like the
-    # baselines); "+ feedback" adds the measurement feedback to it (the no-refinement default
-    # until 2026-12-18); the default now grows from the vertex regression's body instead
-    # "refined (default)" starts from the vertex regression's body for women, from the decoded one
-    # for men (generate.REFINE_FROM_REGRESSION); "block, refined" is the paper's start alone (no second start)
+    # "block, no refinement" is the paper's row (one decode of the regression's code, like the
+    # baselines); "+ feedback" adds the measurement feedback to it (the no-refinement default until
+    # 2026-12-18, which now grows from the vertex regression's body).  "refined (default)" starts
+    # from the vertex regression's body for women, from the decoded one for men
+    # (generate.REFINE_FROM_REGRESSION); "block, refined" from the decoded body alone (no second start).
     methods = {
         "refined (default)": [],
         "block, refined (from the decoded body)": [],
@@ -266,7 +266,8 @@ def write_markdown(results: list[dict], path: Path, command: str) -> None:
         lines += [
             "",
             f"Median generate time with refinement: {r['generate_ms_median']:.0f} ms; without refinement"
-            f" (the vertex regression with the span feedback, the default): {r.get('generate_fed_ms_median', float('nan')):.0f} ms.",
+            " (the vertex regression with the span feedback, the default):"
+            f" {r.get('generate_fed_ms_median', float('nan')):.0f} ms.",
             "",
             f"Block model ({r['model_mb']:.1f} MB): per region the PCA components kept (explained variance"
             " 99.95 %, at most 120), the rank of the stored map, and the measurements the regression keeps"
