@@ -135,22 +135,29 @@ class Measurer:
         body = Body(self, vertices)
         return {k: DEFINITIONS[k](body) for k in KEYS}
 
-    def back_profile(self, v, V) -> sparse.csr_matrix:
+    def back_profile(self, v, V, sec: Section | None = None) -> sparse.csr_matrix:
         """Rows (m, 13380) of the back-midline profile, cervicale first, down to a point at waist level.
 
-        v: the aligned body (13380, 3) metres; V: landmark vertices.  The rows
-        are barycentric points on template edges, so they apply to the body in
-        any rigid frame.
+        v: the aligned body (13380, 3) metres; V: landmark vertices; sec: the
+        midline section :meth:`midline` of v, if already cut.  The rows are
+        barycentric points on template edges, so they apply to the body in any
+        rigid frame.
         """
-        rows, ends, s = self.back_profile_parts(v, V)
+        rows, ends, s = self.back_profile_parts(v, V, sec)
         return sparse.vstack([rows, (1 - s) * ends[0] + s * ends[1]]).tocsr()
 
-    def back_profile_parts(self, v, V) -> tuple[sparse.csr_matrix, sparse.csr_matrix, float]:
+    def midline(self) -> tuple[np.ndarray, np.ndarray, Mesh]:
+        """(normal, point, mesh) of the back profile's section: the plane x = 0 of the neck part."""
+        return X_AXIS, np.zeros(3), self.parts["neck"]
+
+    def back_profile_parts(
+        self, v, V, sec: Section | None = None
+    ) -> tuple[sparse.csr_matrix, sparse.csr_matrix, float]:
         """(rows (m, 13380): cervicale and the profile above the waist level, rows (2, 13380): the
         profile points just above and just below it, s): :meth:`back_profile` before its end point
         (1 - s) * above + s * below is fixed, for a gauge whose end follows the waist level."""
         c7, om = v[V["cervicale"]], v[V["omphalion"]]
-        sec = self.section(v, X_AXIS, np.zeros(3), self.parts["neck"])
+        sec = self.section(v, *self.midline()) if sec is None else sec
         p = sec.points(v, slice(None))
         y_mid = 0.5 * (c7[1] + om[1])
         back = (p[:, 1] > y_mid) & (p[:, 2] < c7[2]) & (p[:, 2] > om[2])
@@ -243,10 +250,9 @@ class Body:
         """
         v = self.v
         pf, pb = v[front], v[back]
-        n = cross3(X_AXIS, pb - pf)
-        n = n / np.linalg.norm(n) * np.sign(n[2])
+        n = self.tilted_plane(front, back)[0]
         cut_mesh = self.ms.parts.get(mesh) or self.ms.full
-        sec = self.ms.section(v, n, pf, cut_mesh)
+        sec = self.plane_cuts[key]
         sel = sec.pick_by_label(mask)
         axis = X_AXIS @ self.rot
         anchor = (np.array([front]), np.array([1.0]))
@@ -283,6 +289,36 @@ class Body:
             cut = (rows, ij[:, 0], ij[:, 1], side, max_half_width, y_in, float(pf[0]))
         plane = Plane(sec.edges[idx], anchor, toward=int(back), axis=axis, combine=c, cut=cut)
         return Gauge(key, "hull", sec.combined_rows(idx, c), normal=n @ self.rot, plane=plane)
+
+    def tilted_plane(self, front: int, back: int) -> tuple[np.ndarray, np.ndarray]:
+        """(unit normal pointing up, point): the plane containing the left-right axis and the
+        vertices ``front`` and ``back``."""
+        pf, pb = self.v[front], self.v[back]
+        n = cross3(X_AXIS, pb - pf)
+        return n / np.linalg.norm(n) * np.sign(n[2]), pf
+
+    def wrist_plane(self, s: str) -> tuple[np.ndarray, np.ndarray]:
+        """(unit elbow -> wrist axis, stylion) of side ``s``: the wrist girth's plane."""
+        el, wr = self.J[f"elbow.{s}"], self.J[f"wrist.{s}"]
+        return (wr - el) / np.linalg.norm(wr - el), self.v[self.V[f"stylion.{s}"]]
+
+    @cached_property
+    def plane_cuts(self) -> dict:
+        """{name: Section}: the sections of the definitions with a plane of their own, cut together
+        (:func:`.geometry.plane_sections`; each is the section its plane alone gives).
+
+        "head_girth", "neck_base_girth" (:meth:`tilted`; the mesh names must match their
+        definitions'), "back" (:meth:`Measurer.midline`), "wrist.L", "wrist.R"; five calls
+        were a tenth of measuring a body."""
+        V, ms = self.V, self.ms
+        planes = {
+            "head_girth": (*self.tilted_plane(V["forehead"], self.occiput), ms.parts["head"]),
+            "neck_base_girth": (*self.tilted_plane(V["suprasternale"], V["cervicale"]), ms.full),
+            "back": ms.midline(),
+            **{f"wrist.{s}": (*self.wrist_plane(s), ms.parts[f"forearm.{s}"]) for s in SIDES},
+        }
+        cut = plane_sections(self.v, [(n, np.array([float(p @ n)]), mesh) for n, p, mesh in planes.values()])
+        return {name: secs[0] for name, secs in zip(planes, cut)}
 
     def limb_planes(self, limbs) -> list[list[tuple[Section, np.ndarray, np.ndarray]]]:
         """Sections perpendicular to limb axes, all cut in one pass (:func:`.geometry.plane_sections`).
@@ -477,7 +513,7 @@ def forearm_length(b: Body) -> Gauge:
 
 def waist_back_length(b: Body) -> Gauge:
     """Cervicale down the back midline to the waist (omphalion) level, as a tape bridging hollows."""
-    rows = b.ms.back_profile(b.v, b.V)
+    rows = b.ms.back_profile(b.v, b.V, b.plane_cuts["back"])
     return Gauge("waist_back_length", "polyline", rows[back_tape((rows @ b.v)[:, 1:])])
 
 
@@ -553,11 +589,10 @@ def wrist_girth(b: Body) -> Gauge:
     """Perpendicular to the forearm through the stylion."""
 
     def one(s):
-        el, wr = b.J[f"elbow.{s}"], b.J[f"wrist.{s}"]
-        axis = (wr - el) / np.linalg.norm(wr - el)
-        p = b.v[b.V[f"stylion.{s}"]]
+        el = b.J[f"elbow.{s}"]
+        axis, p = b.wrist_plane(s)
         centre = el + ((p - el) @ axis) * axis
-        sec = b.ms.section(b.v, axis, p, b.ms.parts[f"forearm.{s}"])
+        sec = b.plane_cuts[f"wrist.{s}"]
         return b.girth("wrist_girth", sec, sec.pick_nearest(b.v, centre), axis)
 
     return both_sides("wrist_girth", one("L"), one("R"))

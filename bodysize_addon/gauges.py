@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import sparse
 
+from .csr import csr
 from .errors import BodysizeError
 from .geometry import convex_hull, cross3, hull_perimeter, hull_perimeters, plane_basis
 from .template import N_VERTICES
@@ -45,7 +46,7 @@ def vertex_rows(ids) -> sparse.csr_matrix:
     # int32 indices, as scipy stores them: int64 ones cost a scan and a cast, half the construction
     ids = np.asarray(ids, dtype=np.int32)
     n = len(ids)
-    return sparse.csr_matrix((np.ones(n), ids, np.arange(n + 1, dtype=np.int32)), shape=(n, N_VERTICES))
+    return csr(np.ones(n), ids, np.arange(n + 1, dtype=np.int32), (n, N_VERTICES))
 
 
 @dataclass(frozen=True, eq=False)

@@ -707,14 +707,13 @@ class Generator:
 def _measured(vertices: np.ndarray) -> tuple[np.ndarray, dict, dict] | None:
     """(vertices on the floor, measured {key: mm}, tapes {key: Gauge}) of a body of ours
     (13380, 3) metres, or None if it is degenerate (not upright, a tape section missing)."""
+    from .definitions import get_measurer
     from .gauges import evaluate_all
-    from .measure import locate
     from .meshio import check_vertices
 
     try:
-        v = place_on_floor(vertices)
-        check_vertices(v, "decoded body", upright=False)
-        gauges = locate(v, upright=False)
+        v = check_vertices(place_on_floor(vertices), "decoded body", upright=False)
+        gauges = get_measurer().locate(v)  # measure.locate without checking the body twice
         m = evaluate_all(gauges, v)
     except (BodysizeError, np.linalg.LinAlgError, FloatingPointError):
         return None

@@ -18,6 +18,7 @@ from scipy import sparse
 from scipy.sparse.csgraph import connected_components, depth_first_order
 from scipy.spatial import ConvexHull, QhullError
 
+from .csr import csr
 from .errors import BodysizeError
 from .template import N_VERTICES
 
@@ -236,7 +237,7 @@ class Section:
         # built as CSR directly (two entries a row, edges sorted): no COO conversion; int32 indices,
         # as scipy stores them (int64 ones cost a scan and a cast, half the construction)
         indptr = np.arange(0, 2 * k + 1, 2, dtype=np.int32)
-        return sparse.csr_matrix((data, e.ravel().astype(np.int32), indptr), shape=(k, N_VERTICES))
+        return csr(data, e.ravel().astype(np.int32), indptr, (k, N_VERTICES))
 
     def combined_rows(self, select: np.ndarray, coeffs: np.ndarray) -> sparse.csr_matrix:
         """(k, 13380) CSR of points that are combinations ``coeffs`` (k, m) of the m crossings ``select`` (indices)."""
@@ -346,7 +347,7 @@ def _components(n: int, a: np.ndarray, b: np.ndarray) -> tuple[int, np.ndarray]:
     order = np.argsort(a, kind="stable")
     indptr = np.zeros(n + 1, dtype=np.int32)
     np.cumsum(np.bincount(a, minlength=n), out=indptr[1:])
-    graph = sparse.csr_matrix((np.ones(len(a)), b[order].astype(np.int32), indptr), shape=(n, n))
+    graph = csr(np.ones(len(a)), b[order].astype(np.int32), indptr, (n, n))
     return connected_components(graph, directed=True, connection="strong")
 
 
