@@ -95,31 +95,43 @@ def _hull_perimeters(loops: list[np.ndarray], counts: np.ndarray, what: str) -> 
     """:func:`hull_perimeters` of sets of at most ``SMALL_SET`` points."""
     n = int(counts.max())
     inside = np.arange(n) < counts[:, None]  # (L, n)
-    pts = np.zeros((len(loops), n, 2))
-    pts[inside] = np.concatenate(loops)
-    centroid = (pts.sum(axis=1) / np.maximum(counts, 1)[:, None])[:, None, :]  # an empty set goes to Qhull below
-    d = pts[:, None, :, :] - pts[:, :, None, :]  # (L, i, k, 2): p_k - p_i
-    ref = centroid - pts  # (L, i, 2)
-    # angle of p_k - p_i from the direction i -> centroid, in (-pi, pi]
-    ang = np.arctan2(
-        ref[:, :, None, 0] * d[..., 1] - ref[:, :, None, 1] * d[..., 0],
-        ref[:, :, None, 0] * d[..., 0] + ref[:, :, None, 1] * d[..., 1],
-    )
-    dist = np.hypot(d[..., 0], d[..., 1])
+    flat = np.concatenate(loops)
+    # x and y apart: on (..., 2) arrays every operation runs an inner loop of length 2 (3 x the time)
+    px, py = np.zeros((len(loops), n)), np.zeros((len(loops), n))
+    px[inside], py[inside] = flat[:, 0], flat[:, 1]
+    count = np.maximum(counts, 1)  # an empty set goes to Qhull below
+    cx, cy = (px.sum(axis=1) / count)[:, None], (py.sum(axis=1) / count)[:, None]
+    dx, dy = px[:, None, :] - px[:, :, None], py[:, None, :] - py[:, :, None]  # (L, i, k): p_k - p_i
+    rx, ry = (cx - px)[:, :, None], (cy - py)[:, :, None]  # i -> centroid
+    # the direction of p_k - p_i from the direction i -> centroid as a pseudo-angle in [-2, 2]
+    # ordered as the angle in [-pi, pi] (np.arctan2, 20 ns a pair, was a third of the time)
+    ang = _pseudo_angle(rx * dy - ry * dx, rx * dx + ry * dy)
     other = inside[:, :, None] & inside[:, None, :] & ~np.eye(n, dtype=bool)
-    lo = np.where(other, ang, np.inf).min(axis=2)
-    hi = np.where(other, ang, -np.inf).max(axis=2)
+    k_lo = np.argmin(np.where(other, ang, np.inf), axis=2)[..., None]
+    k_hi = np.argmax(np.where(other, ang, -np.inf), axis=2)[..., None]
+    # the turn from the most clockwise of the others to the most counter-clockwise, in (-pi, pi]:
+    # negative where it is more than half a turn (the others surround p_i)
+    lo_x, lo_y, hi_x, hi_y = (np.take_along_axis(a, k, axis=2)[..., 0] for k in (k_lo, k_hi) for a in (dx, dy))
+    turn = np.arctan2(lo_x * hi_y - lo_y * hi_x, lo_x * hi_x + lo_y * hi_y)
     # a point at the centroid is inside the hull (its directions, all from a zero vector, say nothing)
-    vertex = inside & (hi - lo < np.pi - COLLINEAR) & (ref != 0.0).any(axis=2)
+    vertex = inside & (turn >= 0.0) & (turn < np.pi - COLLINEAR) & ((rx[..., 0] != 0.0) | (ry[..., 0] != 0.0))
     # the successor among the hull vertices only: a point on a side (not a vertex) is passed
     # over, and a vertex just off the line of a side is not (one rule for both)
     succ = np.argmin(np.where(other & vertex[:, None, :], ang, np.inf), axis=2)
-    side = np.take_along_axis(dist, succ[..., None], axis=2)[..., 0]
+    # lengths of the hull sides only (np.hypot costs as much as the angles)
+    side = np.hypot(*(np.take_along_axis(a, succ[..., None], axis=2)[..., 0] for a in (dx, dy)))
     out = np.where(vertex, side, 0.0).sum(axis=1)
-    odd = (other & (dist == 0.0)).any(axis=(1, 2)) | (vertex.sum(axis=1) < 3)
+    odd = (other & (dx == 0.0) & (dy == 0.0)).any(axis=(1, 2)) | (vertex.sum(axis=1) < 3)
     for i in np.flatnonzero(odd):
         out[i] = convex_hull(loops[i], what).area
     return out
+
+
+def _pseudo_angle(s: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """A strictly increasing function of ``np.arctan2(s, c)`` (the same sign, -2 at -pi, 2 at pi,
+    signed zeros alike), without its cost; +-1 where s = c = 0 (coincident points: Qhull's case)."""
+    r = np.abs(s) + np.abs(c)
+    return np.where(np.signbit(s), -1.0, 1.0) * (1.0 - c / np.where(r > 0.0, r, 1.0))
 
 
 def back_tape(q: np.ndarray) -> np.ndarray:

@@ -96,3 +96,18 @@ def test_the_nearest_loops_picked_together_are_the_ones_picked_one_by_one(templa
     assert all(not np.array_equal(a, b) for a, b in zip(got[0::2], got[1::2]))
     with pytest.raises(BodysizeError, match="misses the limb"):
         nearest_loops(v, secs + sections(v, up, np.array([5.0]), ms.full), [np.zeros(3)] * 4)
+
+
+def test_the_pseudo_angle_orders_directions_as_their_angles():
+    # the hull perimeters rank directions by it instead of np.arctan2: the same order, the same
+    # ends (-pi and pi, by the sign of a zero), the same sign
+    from bodysize_addon.geometry import _pseudo_angle
+
+    rng = np.random.default_rng(5)
+    s, c = rng.standard_normal(2000), rng.standard_normal(2000)
+    s = np.r_[s, 0.0, -0.0, 0.0, -0.0, 1.0, -1.0, 1e-300, -1e-300]
+    c = np.r_[c, 1.0, 1.0, -1.0, -1.0, 0.0, 0.0, -1.0, -1.0]
+    ang, pseudo = np.arctan2(s, c), _pseudo_angle(s, c)
+    np.testing.assert_array_equal(np.argsort(ang, kind="stable"), np.argsort(pseudo, kind="stable"))
+    np.testing.assert_array_equal(np.signbit(ang), np.signbit(pseudo))
+    assert pseudo[-8:-4].tolist() == [0.0, 0.0, 2.0, -2.0] and abs(pseudo).max() <= 2.0
