@@ -392,19 +392,19 @@ def plane_sections(v: np.ndarray, groups: list) -> list[list[Section]]:
     per_group, qes, crosses = [], [], []
     base = 0  # the group's first level among all groups' levels
     for normal, offsets, mesh in groups:
-        vv = v if mesh.verts is None else v[mesh.verts]
+        vv = v if mesh.verts is None else np.take(v, mesh.verts, axis=0)
         nx, ny, nz = (float(c) for c in normal)
         offsets = np.asarray(offsets, dtype=np.float64)
         # per column, not BLAS: a threaded BLAS makes this tiny product 100x slower on a busy machine
         d = (vv[:, 0] * nx + vv[:, 1] * ny + vv[:, 2] * nz)[None, :] - offsets[:, None]  # (L, n)
-        corner = np.ascontiguousarray((d > 0)[:, mesh.local_quads])  # (L, q, 4)
+        corner = np.take(d > 0, mesh.local_quads, axis=1)  # (L, q, 4); np.take: 1/5 of indexing's time
         # the four corner flags of a quad read as one 32-bit word: some but not all above the plane
         word = corner.view(np.uint32)[..., 0]
         level, quad = np.nonzero((word != 0) & (word != 0x01010101))
         corner = corner[level, quad]
         # quad side k joins corners k and k+1; the plane crosses it where their signs differ
         crosses.append(corner != corner[:, [1, 2, 3, 0]])
-        qes.append(mesh.quad_edges[quad] + ((base + level) * n_edges)[:, None])
+        qes.append(np.take(mesh.quad_edges, quad, axis=0) + ((base + level) * n_edges)[:, None])
         per_group.append((d, mesh, base, len(offsets)))
         base += len(offsets)
     cross, qe = np.concatenate(crosses), np.concatenate(qes)
