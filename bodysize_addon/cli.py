@@ -408,7 +408,10 @@ def _add_evaluate(sub) -> None:
 
 def _add_bench(sub) -> None:
     p = sub.add_parser("bench", help="print median timings into docs/performance.md")
-    p.add_argument("--repeats", type=int, default=15, help="calls (or held-out people) per timing (default 15)")
+    p.add_argument("--repeats", type=int, default=15, help="calls per timing (default 15)")
+    p.add_argument(
+        "--people", type=int, default=100, help="held-out people of the 26-given timings, one body each (default 100)"
+    )
     p.add_argument("--no-train", action="store_true", help="skip timing the training")
     p.set_defaults(func=_build("bench"))
 

@@ -109,7 +109,13 @@ def _one_blas_thread_26(sex: str, n: int) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def bench_sex(sex: str, repeats: int) -> dict:
+# held-out people for the 26-given rows: the unrefined body takes one feedback step for ~3 of 5
+# people and two for the rest (docs/method.md), so a median over 15 fell on either side by chance
+# (9 of the first 15 held-out women need the second step, 42 of the first 100)
+PEOPLE = 100
+
+
+def bench_sex(sex: str, repeats: int, n_people: int = PEOPLE) -> dict:
     from bodysize_addon.decoding import Decoder
     from bodysize_addon.generate import Generator
     from bodysize_addon.measure import measure
@@ -126,7 +132,7 @@ def bench_sex(sex: str, repeats: int) -> dict:
     body = gen.generate(given, refine=False)
     far = {k: pred.values[k] for k in KEYS}
     far["waist_girth"] += 40.0
-    people = _held_out_people(sex, repeats)
+    people = _held_out_people(sex, n_people)
     all_given = {}
     if people is not None:
         gen.generate(people[0], refine=True)  # warm caches
@@ -134,7 +140,7 @@ def bench_sex(sex: str, repeats: int) -> dict:
         all_given = {
             "generate_26_ms": _median_each_ms(lambda g: gen.generate(g, refine=False), people),
             "generate_26_refined_ms": _median_each_ms(lambda g: gen.generate(g, refine=True), people),
-            **_one_blas_thread_26(sex, repeats),
+            **_one_blas_thread_26(sex, n_people),
         }
     return {
         "machine_ms": _machine_reference_ms(repeats),
@@ -182,9 +188,12 @@ def bench_training(sex: str) -> dict:
     return {"train_s": wall, "train_peak_mb": peak_kb / 1024, "train_bodies": n_bodies}
 
 
-def run(repeats: int = 15, train: bool = True, out: Path = DOCS / "performance.md", sexes=SEXES) -> str:
-    """Time every step (``repeats`` runs each) for ``sexes``, write the table into ``out``; returns the table."""
-    rows = {sex: bench_sex(sex, repeats) if sex in sexes else {} for sex in SEXES}
+def run(
+    repeats: int = 15, train: bool = True, out: Path = DOCS / "performance.md", sexes=SEXES, people: int = PEOPLE
+) -> str:
+    """Time every step (``repeats`` runs each; the 26-given rows one body each of the first ``people``
+    held-out people) for ``sexes``, write the table into ``out``; returns the table."""
+    rows = {sex: bench_sex(sex, repeats, people) if sex in sexes else {} for sex in SEXES}
     if train and "female" in sexes:
         rows["female"].update(bench_training("female"))
     names = [
@@ -210,7 +219,7 @@ def run(repeats: int = 15, train: bool = True, out: Path = DOCS / "performance.m
         "",
         f"Produced by `python -m bodysize_addon bench` on this machine ({os.cpu_count()} cores, load average "
         f"{load:.1f} at the end), {time.strftime('%Y-%m-%d %H:%M')}; medians of {repeats} runs (26 given: "
-        f"{repeats} held-out ANSUR II people, one body each). Training was timed for the female model only.",
+        f"the first {people} held-out ANSUR II people, one body each). Training was timed for the female model only.",
         "",
         "| step | female | male |",
         "|---|---:|---:|",
@@ -250,5 +259,10 @@ def _kept_part(path: Path) -> str:
 
 def run_cli(args) -> int:
     """``bench`` (see the module docstring)."""
-    print(run(repeats=args.repeats, train=not args.no_train))
+    from bodysize_addon.errors import BodysizeError
+
+    for name in ("repeats", "people"):
+        if getattr(args, name) < 1:
+            raise BodysizeError(f"--{name} must be at least 1, got {getattr(args, name)}")
+    print(run(repeats=args.repeats, train=not args.no_train, people=args.people))
     return 0

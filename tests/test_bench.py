@@ -12,7 +12,7 @@ BELOW = END_MARKER + "\n\nReading of this run: by hand.\n\n## Live update\n| ste
 def test_bench_times_every_step_and_keeps_the_hand_written_sections(tmp_path, ansur_dir):
     path = tmp_path / "performance.md"
     path.write_text("# Performance\n\n| old table of older models | 1 |\n\n" + BELOW, encoding="utf-8")
-    run(repeats=1, train=False, out=path, sexes=("female",))
+    run(repeats=1, train=False, out=path, sexes=("female",), people=2)
     text = path.read_text(encoding="utf-8")
     assert "old table" not in text
     assert text.endswith(BELOW)
@@ -27,3 +27,11 @@ def test_bench_times_every_step_and_keeps_the_hand_written_sections(tmp_path, an
         assert float(rows[step]) > 0, step
     # a refined body costs more than the plain shape-model body it starts from
     assert float(rows["generate with refinement (4 given)"]) > float(rows["decode code -> vertices"])
+    assert "the first 2 held-out ANSUR II people" in text
+
+
+def test_bench_refuses_no_people(capsys):
+    from bodysize_addon.cli import main
+
+    assert main(["bench", "--people", "0", "--no-train"]) == 2
+    assert "--people must be at least 1, got 0" in capsys.readouterr().err
