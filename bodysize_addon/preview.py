@@ -1,8 +1,12 @@
-"""Fast preview bodies for live editing: the shape model linearised around an exactly decoded body.
+"""Fast preview bodies for live editing: the vertex regression's body, or the shape model linearised.
 
-While a panel field is dragged, the shape model's exact body (predict, code,
-decode: ~110-250 ms, nearly all of it the decoder's rotation solve) is too
-slow to follow the mouse.  As a function of the given values ``g`` the body
+While a panel field is dragged, the body follows the values at once.  A model
+file with a vertex regression (:mod:`.vertex_regression`, every default model)
+gives it exactly: one product of the 26 values (~1 ms), the body the unrefined
+body at rest grows from.  A model without one (trained from fewer than 100
+meshes) has only the shape model, whose exact body (predict, code, decode:
+~40-250 ms, nearly all of it the decoder's rotation solve) is too slow to
+follow the mouse; it is linearised as follows.  As a function of the given values ``g`` the body
 ``x(g)`` is smooth, and near an exactly decoded *anchor* ``(g0, x0)`` it is
 ``x0 + sum_k J_k (g_k - g0_k)``, ``J_k`` the (13380, 3) change per unit of key
 ``k``.  A column ``J_k`` is learned from the first exact decode after ``k``
@@ -21,7 +25,7 @@ The body at rest (:meth:`Preview.settled`, live mode's once the values are
 still) is ``Generator.generate(given, refine=False)``'s: the vertex regression's
 body (or, where that misses, the shape-model body) moved onto its targets by the
 measurement feedback (:meth:`.generate.Generator.calibrate`), the body the command
-line's ``generate --no-refine`` makes.  Its offset from the shape-model body there
+line's ``generate --no-refine`` makes.  Its offset from the preview's own body there
 is kept and added to every body until the next one at rest (a drag, a lock
 toggled, another key set), so the body does not first fall back by the offset's
 millimetres (up to centimetres far from the population) and then snap again: the
@@ -48,7 +52,7 @@ class _Anchor:
 
 
 class Preview:
-    """Preview bodies of one :class:`.generate.Generator` (the shape model without refinement).
+    """Preview bodies of one :class:`.generate.Generator` (its vertex regression, else its shape model).
 
     ``body(given)`` -> (vertices (13380, 3) float64 metres on the floor,
     recovery.Prediction, exact: bool) while values change; ``settled(given)`` ->
@@ -59,10 +63,11 @@ class Preview:
     def __init__(self, generator):
         self.generator = generator
         self._anchor: _Anchor | None = None
-        # (13380, 3) metres: the last body at rest minus the shape-model body there
+        # (13380, 3) metres: the last body at rest minus the preview's own body there
         self._offset: np.ndarray | None = None
         self.owner = None  # whose body the offset is (live mode: the body object's name), or None
         self.exact_decodes = 0  # exact decodes done so far (a benchmark and test figure)
+        self.regression = generator.shape.vertex_regression  # None: the shape model, linearised
 
     def reset(self) -> None:
         """Forget the anchor and the feedback offset (e.g. after the shape model changed)."""
@@ -73,7 +78,7 @@ class Preview:
     def seed(self, given: dict | None, vertices: np.ndarray | None, owner=None) -> None:
         """Carry a body made elsewhere for ``given`` (Generate's, Update Body's; (13380, 3) metres on
         the floor) into the next bodies, as :meth:`settled` carries its own: its offset from the
-        shape-model body there.  None: no offset.  ``owner`` names whose body it is.
+        preview's own body there.  None: no offset.  ``owner`` names whose body it is.
 
         Without it the first change after Generate fell back onto the shape-model body (up to
         ~20 mm at a vertex for +1 mm of stature) and snapped back once at rest."""
@@ -85,14 +90,22 @@ class Preview:
         return self.generator.body_from_values(np.array([pred.values[k] for k in KEYS]))
 
     def exact(self, given: dict):
-        """(vertices, prediction) of the exact shape-model body for ``given``; it becomes the anchor.
+        """(vertices, prediction) of the exact body for ``given``: the vertex regression's, or the
+        shape model's, which becomes the anchor.
 
         Columns learned at the old anchor are kept when the given keys are the
         same: the body is smooth, and a preview never strays further than
         TRUST from its anchor.
         """
         pred = self.generator.predict(given)
+        if self.regression is not None:
+            return self._regression_body(pred), pred
         return self._re_anchor(pred, _given_of(pred)), pred
+
+    def _regression_body(self, pred) -> np.ndarray:
+        from .generate import place_on_floor
+
+        return place_on_floor(self.regression.body(np.array([pred.values[k] for k in KEYS])))
 
     def _re_anchor(self, pred, given: dict) -> np.ndarray:
         x = self._decode(pred)
@@ -104,7 +117,7 @@ class Preview:
     def settled(self, given: dict, owner=None):
         """The body at rest for ``given``: a :class:`.generate.GeneratedBody`, unrefined
         (``Generator.generate(given, refine=False)``; its ``measured`` values are that body's).  Its
-        offset from the shape-model body is added to the next bodies (:meth:`body`); ``owner`` as
+        offset from the preview's own body is added to the next bodies (:meth:`body`); ``owner`` as
         in :meth:`seed`."""
         body = self.generator.generate(given, refine=False)
         self.seed(given, body.vertices, owner)
@@ -113,8 +126,9 @@ class Preview:
     def body(self, given: dict):
         """(vertices, prediction, exact) for ``given`` ({key: mm, weight: kg}), a preview where it can.
 
-        exact: the shape-model body was decoded for it (not linearised).  After a :meth:`settled`
-        body, that body's feedback offset is added."""
+        exact: the body is the model's own for it (the vertex regression's, or the shape model
+        decoded), not a linearisation.  After a :meth:`settled` body, that body's feedback offset
+        is added."""
         x, pred, exact = self._plain(given)
         if self._offset is not None:
             x = x + self._offset
@@ -122,8 +136,11 @@ class Preview:
         return x, pred, exact
 
     def _plain(self, given: dict):
-        """:meth:`body` without the feedback offset: the shape-model body, a preview where it can."""
+        """:meth:`body` without the feedback offset: the regression's body, or the shape-model body
+        (a preview where it can)."""
         pred = self.generator.predict(given)
+        if self.regression is not None:
+            return self._regression_body(pred), pred, True
         given = _given_of(pred)
         a = self._anchor
         if a is None or a.given.keys() != given.keys():

@@ -6,15 +6,18 @@ The extension is loaded from this checkout and registered; a body is generated
 (the default rig, one forearm bone posed), *Live* is switched on, and each run
 sets the locked stature to a new value (the update callback: panel
 predictions + the live request) and then runs the coalescing timer's work
-(:func:`services.live.flush`: predict + a preview or an exact decode, plan,
-mesh write, rig re-placement).  The runs are a drag in 5 mm steps with a
-120 mm jump every 10th run (and back): the jumps and the first step are
-decoded exactly, the rest are previews; both are reported, and the settle
-step (the body at rest: Generate's unrefined body, with the measurement
-feedback; measurement set) once at the end.  ``--accuracy`` prints the
-preview's distance to the exact body for stature steps of +-20 and +-50 mm,
-and after a body at rest the preview's (with its feedback offset) distance to
-the body at rest where such a step stops.  Without a window Blender's timers do not fire on their own,
+(:func:`services.live.flush`: predict + the preview body, plan, mesh write,
+rig re-placement).  The runs are a drag in 5 mm steps with a 120 mm jump
+every 10th run (and back).  With the default models every body of the drag is
+the vertex regression's (exact, ~1 ms); a model without a regression
+decodes the jumps and the first step exactly and linearises the rest; both
+kinds are reported, and the settle step (the body at rest: Generate's
+unrefined body, with the measurement feedback; measurement set) once at the
+end.  ``--accuracy`` prints, for the shape model linearised (the model
+without its regression), the preview's distance to the exact body for
+stature steps of +-20 and +-50 mm; and after a body at rest the preview's
+(with its feedback offset) distance to the body at rest where such a step
+stops.  Without a window Blender's timers do not fire on their own,
 so the script calls what the timer calls.
 
 Prints the median of ``--runs`` wall times (ms), the median thread CPU time
@@ -67,11 +70,15 @@ def _median_line(label: str, values: list) -> str:
 
 def _accuracy(gen_module, sex: str) -> None:
     """Preview vs exact body: max and mean vertex distance (mm) for stature steps from an anchor."""
+    import dataclasses
+
     import numpy as np
 
     Generator = gen_module.Generator
     Preview = importlib.import_module(f"{PKG}.bodysize_addon.preview").Preview
-    gen = Generator(sex)
+    default = Generator(sex)
+    # the linearised shape model: what a model without a vertex regression previews
+    gen = Generator(sex, dataclasses.replace(default.shape, vertex_regression=None))
     base = {"stature": 1700.0, "waist_girth": 800.0}
     pv = Preview(gen)
 
@@ -81,27 +88,41 @@ def _accuracy(gen_module, sex: str) -> None:
 
     pv.exact(base)
     pv.body({**base, "stature": 1705.0})  # learns the stature column
-    print("preview accuracy (stature steps from an anchor at 1700 mm; max / mean vertex distance to the exact body)")
+    print(
+        "the shape model linearised (a model without a vertex regression): stature steps from an anchor at"
+        " 1700 mm; max / mean vertex distance to the exact body"
+    )
     for step in (-50.0, -20.0, 20.0, 50.0):
         given = {**base, "stature": 1700.0 + step}
         x, _, exact = pv.body(given)
         d = 1000 * np.linalg.norm(x - exact_body(given), axis=1)
         print(f"  {step:+6.0f} mm   {d.max():6.3f} / {d.mean():6.3f} mm{'   (decoded exactly)' if exact else ''}")
     # what a drag shows after a body at rest: the preview plus that body's feedback offset, against
-    # the body at rest where the drag stops (and the shape-model body there, which previews showed before)
+    # the body at rest where the drag stops (and the preview's own body there, without the offset)
+    for g in (default, gen):
+        _after_rest(g, Preview, base)
+
+
+def _after_rest(gen, Preview, base: dict) -> None:
+    """After a body at rest at ``base``: the previews' distance to the body at rest where a stature step stops."""
+    import numpy as np
+
+    pv = Preview(gen)
     pv.settled(base)
+    kind = "the vertex regression" if pv.regression is not None else "the shape model linearised"
     print(
-        "after a body at rest at 1700 mm: max / mean vertex distance to the body at rest where the drag stops"
-        " (generate --no-refine), preview + feedback offset | shape-model body"
+        f"{kind}, after a body at rest at 1700 mm: max / mean vertex distance to the body at rest where the"
+        " drag stops (generate --no-refine), preview + feedback offset | the preview's own body"
     )
     for step in (-50.0, -20.0, 20.0, 50.0):
         given = {**base, "stature": 1700.0 + step}
         x, _, exact = pv.body(given)
         there = gen.generate(given, refine=False).vertices
-        d, dp = (1000 * np.linalg.norm(y - there, axis=1) for y in (x, exact_body(given)))
+        own = Preview(gen).exact(given)[0]  # no body at rest: no offset
+        d, dp = (1000 * np.linalg.norm(y - there, axis=1) for y in (x, own))
         print(
             f"  {step:+6.0f} mm   {d.max():6.3f} / {d.mean():6.3f} mm | {dp.max():6.3f} / {dp.mean():6.3f} mm"
-            f"{'   (decoded exactly)' if exact else ''}"
+            f"{'   (exact)' if exact else ''}"
         )
 
 
@@ -146,12 +167,12 @@ def main() -> int:
     print(f"live update ({args.sex}, rig {args.rig}, {args.runs} runs, {os.cpu_count()} cores)")
     print(f"  median wall   {med:7.1f} ms   (min {min(walls):.1f}, max {max(walls):.1f})")
     print(f"  median CPU    {statistics.median(cpus):7.1f} ms   (this thread)")
-    print(_median_line("updates from a preview, wall", preview_walls))
-    print(_median_line("updates decoded exactly, wall", exact_walls))
+    print(_median_line("updates from a linearisation, wall", preview_walls))
+    print(_median_line("updates with the exact body, wall", exact_walls))
     print(f"  {'settle (body at rest: unrefined + feedback)':42s} {settle:7.1f} ms")
     names = {
         "callback": "callback (panel predictions, request)",
-        "predict_decode": "shape model (predict + preview or decode)",
+        "predict_decode": "body (predict + regression, preview or decode)",
         "plan": "plan (topology check, placement, bones)",
         "mesh": "mesh write",
         "rig": "rig (edit-mode bone re-placement)",

@@ -6,11 +6,11 @@ registers a one-shot ``bpy.app.timers`` callback; a burst of callbacks (a
 dragged field, a preset writing 26 values) therefore costs one reshape with
 the last values, run when Blender is idle again, and the UI never queues work.
 
-A live reshape is the shape model without refinement and without measuring:
-a :class:`..bodysize_addon.preview.Preview` of the generator (the exact
-shape-model body where it must decode, its linearisation around the last
-exact body where a dragged value stays near it, plus the last body at rest's
-offset from the shape-model body), then :func:`.update.plan` / :func:`.update.apply`
+A live reshape is the model without refinement and without measuring: a
+:class:`..bodysize_addon.preview.Preview` of the generator (the vertex
+regression's body, one product; for a model without one, the shape-model body
+decoded or linearised around the last decoded one; plus the last body at
+rest's offset from that body), then :func:`.update.plan` / :func:`.update.apply`
 (mesh, shape keys, rig).  The work that can wait is done once the values have
 been still for :data:`SETTLE_S` seconds: the body at rest is the unrefined
 body of Generate (``Generator.generate(refine=False)``: the vertex regression's
@@ -44,7 +44,7 @@ _running = [False]
 _previews = weakref.WeakKeyDictionary()  # Generator -> its Preview (dropped with the generator)
 _made: dict = {}  # object name -> (sex, given, vertices) of the last body Generate or Update Body made it
 MADE_KEPT = 8  # bodies remembered for a first live step (each 0.3 MB)
-last_timings: dict = {}  # ms of the last live reshape: request, predict_decode, plan, mesh, rig, total; exact 1.0 or 0.0 (a preview)
+last_timings: dict = {}  # ms of the last live reshape: request, predict_decode, plan, mesh, rig, total; exact 1.0 or 0.0 (a linearisation)
 
 
 def request(context, obj, sex: str, given: dict, done=None) -> bool:

@@ -264,8 +264,8 @@ def test_a_drag_is_previewed_and_settles_on_the_unrefined_body(body):
     for mm in (1760, 1765, 1770, 1775, 1780, 1785):
         s.stature = mm / 1000.0
         exact.append(live.flush()["exact"])
-    # at most a re-anchor and the first stature step are decoded; the rest of the drag is previewed
-    assert exact[2:] == [0.0] * 4, exact
+    # every body of the drag is the vertex regression's own (one product), none a linearisation
+    assert exact == [1.0] * 6, exact
     previewed = rest(obj)
     assert live.settle_now()
     settled = rest(obj)
@@ -273,17 +273,18 @@ def test_a_drag_is_previewed_and_settles_on_the_unrefined_body(body):
     gen = svc("session").generator(bpy.context, "female")
     given = {k: props["target"][k] for k in keys if props["source"][k] == "input"}
     want = gen.generate(given, refine=False).vertices
-    plain = gen.body_from_values(np.array([props["target"][k] for k in keys]))
+    plain = gen.shape.vertex_regression.body(np.array([props["target"][k] for k in keys]))
 
     def centred(v):
         return v - v.mean(axis=0)
 
     assert np.abs(centred(settled) - centred(want)).max() < 1e-5  # at rest: Generate's unrefined body
     d = np.linalg.norm(centred(previewed) - centred(want), axis=1).max()
-    # the drag's last body was a preview carrying the feedback of the last body at rest (1850 mm, 65 mm
-    # away): ~1 mm from the body at rest at its worst vertex, where the shape-model body alone is ~12 mm off
+    # the drag's last body was the regression's carrying the feedback of the last body at rest (1850 mm,
+    # 65 mm away): 1.2 mm from the body at rest at its worst vertex, where the regression's body alone
+    # is 2.4 mm off
     d_plain = np.linalg.norm(centred(plain) - centred(want), axis=1).max()
-    assert 0.0 < d < 3e-3 and d < 0.2 * d_plain, (d, d_plain)
+    assert 0.0 < d < 2e-3 and d < 0.7 * d_plain, (d, d_plain)
     s.live = False
 
 

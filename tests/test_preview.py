@@ -1,6 +1,9 @@
-"""The live preview: the shape model linearised around an exactly decoded body (bodysize_addon.preview)."""
+"""The live preview (bodysize_addon.preview): the vertex regression's body, or, for a model without
+one, the shape model linearised around an exactly decoded body."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -20,12 +23,60 @@ def gen():
     return Generator("female")
 
 
+@pytest.fixture(scope="module")
+def decoded(gen):
+    """The female model without its vertex regression (a model trained from fewer than 100 meshes)."""
+    return Generator("female", dataclasses.replace(gen.shape, vertex_regression=None))
+
+
+def regression_body(gen, given):
+    from bodysize_addon.generate import place_on_floor
+
+    pred = gen.predict(given)
+    return place_on_floor(gen.shape.vertex_regression.body(np.array([pred.values[k] for k in KEYS])))
+
+
+def test_with_a_vertex_regression_every_body_is_the_regressions_and_nothing_is_decoded(gen):
+    assert gen.shape.vertex_regression is not None
+    pv = Preview(gen)
+    for given in (
+        BASE,
+        {**BASE, "stature": 1705.0},
+        {**BASE, "stature": 1700.0 + 3 * TRUST["mm"]},
+        {**BASE, "hip_girth": 1000.0},
+    ):
+        x, pred, exact = pv.body(given)
+        assert exact and np.array_equal(x, regression_body(gen, given))
+        assert pred.values["stature"] == given["stature"] and abs(x[:, 2].min()) < 1e-12
+    assert pv.exact_decodes == 0
+    x, _ = pv.exact(BASE)
+    assert np.array_equal(x, regression_body(gen, BASE)) and pv.exact_decodes == 0
+
+
+def test_with_a_vertex_regression_a_drag_keeps_the_feedback_of_the_body_at_rest(gen):
+    pv = Preview(gen)
+    given = {**BASE, "hip_girth": 1000.0}
+    rest = pv.settled(given)
+    want = gen.generate(given, refine=False)
+    assert np.array_equal(rest.vertices, want.vertices) and rest.start == "vertex regression"
+    x, _, _ = pv.body(given)
+    assert np.abs(x - rest.vertices).max() < 1e-12  # at the same values: the body at rest
+    step = {**given, "stature": 1720.0}
+    x, _, exact = pv.body(step)
+    there = gen.generate(step, refine=False).vertices
+    near = 1000 * np.linalg.norm(x - there, axis=1).max()
+    plain_off = 1000 * np.linalg.norm(regression_body(gen, step) - there, axis=1).max()
+    assert exact and near < 0.2 * plain_off, (near, plain_off)  # ~0.2 against ~2 mm
+    assert abs(x[:, 2].min()) < 1e-12
+
+
 def exact_body(gen, given):
     pred = gen.predict(given)
     return gen.body_from_values(np.array([pred.values[k] for k in KEYS]))
 
 
-def test_previews_stay_near_the_exact_body_and_decode_only_when_needed(gen):
+def test_previews_stay_near_the_exact_body_and_decode_only_when_needed(decoded):
+    gen = decoded
     pv = Preview(gen)
     x, _ = pv.exact(BASE)
     assert pv.exact_decodes == 1 and np.array_equal(x, exact_body(gen, BASE))
@@ -47,7 +98,8 @@ def test_previews_stay_near_the_exact_body_and_decode_only_when_needed(gen):
     assert not exact and 1000 * np.linalg.norm(x - exact_body(gen, given), axis=1).max() < 0.3
 
 
-def test_jumps_and_new_key_sets_are_decoded_exactly(gen):
+def test_jumps_and_new_key_sets_are_decoded_exactly(decoded):
+    gen = decoded
     pv = Preview(gen)
     pv.exact(BASE)
     pv.body({**BASE, "stature": 1710.0})
@@ -76,7 +128,8 @@ def test_bad_values_get_the_generators_errors(gen):
         pv.body({"statue": 1700.0})
 
 
-def test_the_body_at_rest_is_the_unrefined_body_and_the_next_bodies_keep_its_feedback(gen):
+def test_the_body_at_rest_is_the_unrefined_body_and_the_next_bodies_keep_its_feedback(decoded):
+    gen = decoded
     pv = Preview(gen)
     given = {**BASE, "hip_girth": 1000.0}
     pv.body(given)
