@@ -240,8 +240,9 @@ class Body:
         secs = sections(self.v, Z_AXIS, np.asarray(zs, dtype=np.float64), self.ms.parts["torso"])
         return [(sec, sec.pick_by_label(mask)) for sec in secs]
 
-    def tilted(self, key, front, back, mesh, mask, max_half_width=None, depth_margin=None) -> Gauge:
-        """Girth in the plane that contains the left-right axis and two landmark vertices.
+    def tilted(self, key, mask, max_half_width=None, depth_margin=None) -> Gauge:
+        """Girth ``key`` in the plane that contains the left-right axis and two landmark vertices
+        (:meth:`tilted_spec`), on the loop most on ``mask``.
 
         max_half_width: cut the loop at this times the front-back distance of the
         landmarks (their depth) on either side of the midline (the crossings join
@@ -249,6 +250,7 @@ class Body:
         depth in front of ``front`` and behind ``back``.  None: no clip.
         """
         v = self.v
+        front, back, mesh = self.tilted_spec(key)
         pf, pb = v[front], v[back]
         n = self.tilted_plane(front, back)[0]
         cut_mesh = self.ms.parts.get(mesh) or self.ms.full
@@ -290,6 +292,15 @@ class Body:
         plane = Plane(sec.edges[idx], anchor, toward=int(back), axis=axis, combine=c, cut=cut)
         return Gauge(key, "hull", sec.combined_rows(idx, c), normal=n @ self.rot, plane=plane)
 
+    def tilted_spec(self, key: str) -> tuple[int, int, str]:
+        """(front vertex, back vertex, part name, "full" for the whole body) of the tilted girth ``key``."""
+        V = self.V
+        return {
+            "head_girth": (V["forehead"], self.occiput, "head"),
+            # cut on the whole body: arm-labelled skin can be on its loop
+            "neck_base_girth": (V["suprasternale"], V["cervicale"], "full"),
+        }[key]
+
     def tilted_plane(self, front: int, back: int) -> tuple[np.ndarray, np.ndarray]:
         """(unit normal pointing up, point): the plane containing the left-right axis and the
         vertices ``front`` and ``back``."""
@@ -307,16 +318,19 @@ class Body:
         """{name: Section}: the sections of the definitions with a plane of their own, cut together
         (:func:`.geometry.plane_sections`; each is the section its plane alone gives).
 
-        "head_girth", "neck_base_girth" (:meth:`tilted`; the mesh names must match their
-        definitions'), "back" (:meth:`Measurer.midline`), "wrist.L", "wrist.R"; five calls
-        were a tenth of measuring a body."""
-        V, ms = self.V, self.ms
-        planes = {
-            "head_girth": (*self.tilted_plane(V["forehead"], self.occiput), ms.parts["head"]),
-            "neck_base_girth": (*self.tilted_plane(V["suprasternale"], V["cervicale"]), ms.full),
-            "back": ms.midline(),
-            **{f"wrist.{s}": (*self.wrist_plane(s), ms.parts[f"forearm.{s}"]) for s in SIDES},
-        }
+        "head_girth", "neck_base_girth" (:meth:`tilted`), "back" (:meth:`Measurer.midline`),
+        "wrist.L", "wrist.R"; five calls were a tenth of measuring a body."""
+        ms = self.ms
+        planes = {}
+        for key in ("head_girth", "neck_base_girth"):
+            front, back, mesh = self.tilted_spec(key)
+            planes[key] = (*self.tilted_plane(front, back), ms.parts.get(mesh) or ms.full)
+        planes.update(
+            {
+                "back": ms.midline(),
+                **{f"wrist.{s}": (*self.wrist_plane(s), ms.parts[f"forearm.{s}"]) for s in SIDES},
+            }
+        )
         cut = plane_sections(self.v, [(n, np.array([float(p @ n)]), mesh) for n, p, mesh in planes.values()])
         return {name: secs[0] for name, secs in zip(planes, cut)}
 
@@ -522,20 +536,12 @@ def waist_back_length(b: Body) -> Gauge:
 
 def head_girth(b: Body) -> Gauge:
     """Over the forehead and the most posterior point of the head (opisthocranion)."""
-    return b.tilted("head_girth", b.V["forehead"], b.occiput, "head", b.ms.mask["head"])
+    return b.tilted("head_girth", b.ms.mask["head"])
 
 
 def neck_base_girth(b: Body) -> Gauge:
     """Over suprasternale and cervicale; cut on the whole body (arm-labelled skin can be on its loop)."""
-    return b.tilted(
-        "neck_base_girth",
-        b.V["suprasternale"],
-        b.V["cervicale"],
-        "full",
-        b.ms.mask["neck"],
-        NECK_HALF_WIDTH,
-        NECK_DEPTH_MARGIN,
-    )
+    return b.tilted("neck_base_girth", b.ms.mask["neck"], NECK_HALF_WIDTH, NECK_DEPTH_MARGIN)
 
 
 def chest_girth(b: Body) -> Gauge:
