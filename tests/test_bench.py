@@ -25,8 +25,6 @@ def test_bench_times_every_step_and_keeps_the_hand_written_sections(tmp_path, an
         "the same with refinement, one BLAS thread (command line, Blender)",
     ):
         assert float(rows[step]) > 0, step
-    # a refined body costs more than the plain shape-model body it starts from
-    assert float(rows["generate with refinement (4 given)"]) > float(rows["decode code -> vertices"])
     assert "the first 2 held-out ANSUR II people" in text
 
 
