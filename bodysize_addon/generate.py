@@ -28,8 +28,8 @@ model, the measurement model, the decoder's factorisations) so that each
    than 2 mm off, the shape model decodes again at the input moved by the
    miss and the steps run from there (:meth:`Generator.feedback`);
 5. optional refinement (:mod:`.refine`) towards the targets, from the first
-   decoded body (step 2) or, for women (``REFINE_FROM_REGRESSION``), from step
-   4's vertex-regression body: given values with
+   decoded body (step 2; ``REFINE_FROM_REGRESSION`` would start a sex from step
+   4's vertex-regression body): given values with
    weight 4, predicted ones with weight 2 and only when missed by > 15 mm;
    a given back length shorter than cervicale - waist height, which no tape
    can be, is refined towards that drop (``_tapeable_back``) so that it does
@@ -91,13 +91,15 @@ PREDICTED_OVERSHOOT_KG = 0.5
 MISS_WARNING_WEIGHT = 0.01  # a given weight missed by more than this share of it is named in the warnings
 CALIBRATION_STEPS = 2  # measurement-feedback steps (each one re-measure of the body, ~half a decode's cost)
 CALIBRATION_MAX_STEPS = 4  # ... and up to this many while a target is missed by more than MISS_WARNING_MM
-# Refinement starts from the vertex regression's fed-back body for women: on the first 40 held-out
-# ANSUR II women (all 26 given) 120 ms median against 283 from the decoded first body, as near, the
-# 4-given bodies' other 22 at 1.001 x the conditional Gaussian's error (1.046); on the synthetic test
-# split their shapes came out nearer the true bodies (docs/results.md).  Not for men: their refined
-# bodies took 520 ms against 277 (the map leaves the chest breadth to follow, and refinement then
-# pulls it ~38 mm; with a map taking it, 426 ms), and 4 given 1.053 x (1.010 from the decoded body).
-REFINE_FROM_REGRESSION = {"female": True, "male": False}
+# Refinement starts from the decoded first body, for both sexes.  From the vertex regression's body
+# women's refinement was faster (120 against 283 ms median, first 40 held-out women) and, on the
+# synthetic test split, nearer the true shapes, but the real women's bodies came out worse in the
+# one thing of their shape a survey measures beyond the tapes, their weight: density x volume
+# missed the held-out women's weight by 2.21 kg against 1.80 from the decoded start (a density
+# fitted on 400 training bodies of each kind; 2.19 / 2.06 kg unrefined; the target is 2.0,
+# docs/results.md).  Men: 520 against 277 ms (the map leaves the chest breadth to follow, and
+# refinement then pulls it ~38 mm) and 4 given 1.053 x the Gaussian (1.010 from the decoded body).
+REFINE_FROM_REGRESSION = {"female": False, "male": False}
 QUICK_STEPS = 1  # span steps from the vertex regression's body (more while a target is missed by > 2 mm)
 CALIBRATION_DONE_MM = 0.5  # no further step once every target is this close
 CALIBRATION_SHARES = (1.0, 0.5, 0.25)  # shares of a feedback step tried in turn until one lands nearer
@@ -466,8 +468,8 @@ class Generator:
         calibrate: the measurement feedback (:meth:`calibrate`).  Default (None): without
         refinement the vertex regression's body moved onto the targets is the result
         (:meth:`_quick_body`; the decoded feedback body where it misses a given value by more
-        than 2 mm); with it, refinement starts from the shape model's first body (women:
-        from that regression body, ``REFINE_FROM_REGRESSION``) and refines the other start too
+        than 2 mm); with it, refinement starts from the shape model's first body (or from that
+        regression body for a sex of ``REFINE_FROM_REGRESSION``) and refines the other start too
         (the feedback body; the decoded body) when a given value a tape can have is still
         missed by more than ``MISS_WARNING_MM``, keeping the closer body.  True / False: the
         decoded body with / without the feedback (with refinement: refinement starts from the

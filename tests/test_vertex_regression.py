@@ -131,12 +131,16 @@ def test_a_model_without_a_regression_decodes_as_before():
     assert max(abs(body.measured[k] - given[k]) for k in KEYS if k != "waist_back_length") <= 2.0
 
 
-def test_women_are_refined_from_the_regression_men_from_the_decoded_body():
-    """generate.REFINE_FROM_REGRESSION: a held-out woman's refined body grows from the regression's
-    body, a man's from the decoded one; both hit every given value a tape can have within 2 mm."""
+def test_refined_bodies_grow_from_the_decoded_body_and_unrefined_ones_from_the_regression():
+    """generate.REFINE_FROM_REGRESSION: a held-out person's refined body grows from the decoded
+    body (the regression's start made real women's volumes weigh worse, docs/results.md), the
+    unrefined one from the regression's; both hit every given value a tape can have within 2 mm."""
     from bodysize_addon.generate import Generator, _tapeable_back
 
-    for sex, start in (("female", "vertex regression"), ("male", "shape model")):
+    for sex in ("female", "male"):
+        given = _held_out(sex, 2)[1]
+        assert Generator(sex).generate(given, refine=False).start == "vertex regression"
+    for sex, start in (("female", "shape model"), ("male", "shape model")):
         given = _held_out(sex, 2)[1]
         body = Generator(sex).generate(given)
         assert body.start == start
