@@ -28,8 +28,8 @@ model, the measurement model, the decoder's factorisations) so that each
    than 2 mm off, the shape model decodes again at the input moved by the
    miss and the steps run from there (:meth:`Generator.feedback`);
 5. optional refinement (:mod:`.refine`) towards the targets, from the first
-   decoded body (step 2; ``REFINE_FROM_REGRESSION`` would start a sex from step
-   4's vertex-regression body): given values with
+   decoded body (step 2; not from step 4's vertex-regression body, see
+   :meth:`Generator.generate`): given values with
    weight 4, predicted ones with weight 2 and only when missed by > 15 mm;
    a given back length shorter than cervicale - waist height, which no tape
    can be, is refined towards that drop (``_tapeable_back``) so that it does
@@ -38,9 +38,8 @@ model, the measurement model, the decoder's factorisations) so that each
    ``1 + EXTRA_REFINE_PASSES`` times, and no more once every given value is
    within ``MISS_WARNING_MM`` and a pass took less than ``PASS_MIN_GAIN`` off
    the objective.  Where a given value a tape can have is still missed by more
-   than ``MISS_WARNING_MM``, refinement runs again from the other start (the
-   decoded body's feedback body; from the regression's: the decoded body) and
-   the closer body is kept.
+   than ``MISS_WARNING_MM``, refinement runs again from step 4's feedback body
+   of the decoded body and the closer body is kept.
 
 Any input that passes validation (:func:`.keys.check_values` and the joint rules
 of :func:`.inputs.check_consistent`) yields a body: a decoded body that is
@@ -91,15 +90,6 @@ PREDICTED_OVERSHOOT_KG = 0.5
 MISS_WARNING_WEIGHT = 0.01  # a given weight missed by more than this share of it is named in the warnings
 CALIBRATION_STEPS = 2  # measurement-feedback steps (each one re-measure of the body, ~half a decode's cost)
 CALIBRATION_MAX_STEPS = 4  # ... and up to this many while a target is missed by more than MISS_WARNING_MM
-# Refinement starts from the decoded first body, for both sexes.  From the vertex regression's body
-# women's refinement was faster (120 against 283 ms median, first 40 held-out women) and, on the
-# synthetic test split, nearer the true shapes, but the real women's bodies came out worse in the
-# one thing of their shape a survey measures beyond the tapes, their weight: density x volume
-# missed the held-out women's weight by 2.21 kg against 1.80 from the decoded start (a density
-# fitted on 400 training bodies of each kind; 2.19 / 2.06 kg unrefined; the target is 2.0,
-# docs/results.md).  Men: 520 against 277 ms (the map leaves the chest breadth to follow, and
-# refinement then pulls it ~38 mm) and 4 given 1.053 x the Gaussian (1.010 from the decoded body).
-REFINE_FROM_REGRESSION = {"female": False, "male": False}
 QUICK_STEPS = 1  # span steps from the vertex regression's body (more while a target is missed by > 2 mm)
 CALIBRATION_DONE_MM = 0.5  # no further step once every target is this close
 CALIBRATION_SHARES = (1.0, 0.5, 0.25)  # shares of a feedback step tried in turn until one lands nearer
@@ -468,10 +458,9 @@ class Generator:
         calibrate: the measurement feedback (:meth:`calibrate`).  Default (None): without
         refinement the vertex regression's body moved onto the targets is the result
         (:meth:`_quick_body`; the decoded feedback body where it misses a given value by more
-        than 2 mm); with it, refinement starts from the shape model's first body (or from that
-        regression body for a sex of ``REFINE_FROM_REGRESSION``) and refines the other start too
-        (the feedback body; the decoded body) when a given value a tape can have is still
-        missed by more than ``MISS_WARNING_MM``, keeping the closer body.  True / False: the
+        than 2 mm); with it, refinement starts from the shape model's first body and refines
+        the feedback body too when a given value a tape can have is still missed by more than
+        ``MISS_WARNING_MM``, keeping the closer body.  True / False: the
         decoded body with / without the feedback (with refinement: refinement starts from the
         feedback body / the first body, the paper's method, only).
         """
@@ -493,13 +482,19 @@ class Generator:
         timings["shape_code"] = 0.0  # part of "decode" (decode_safely codes and decodes)
         values = np.array([pred.values[k] for k in KEYS])
         t2 = time.perf_counter()
-        use_quick = calibrate is None and (not refine or REFINE_FROM_REGRESSION[self.sex])
-        quick = self._quick_body(values, pred.source) if use_quick else None
+        # Refinement starts from the decoded first body, not the vertex regression's.  From the
+        # regression's, women's refinement was faster (120 against 283 ms median, first 40 held-out
+        # women) and, on the synthetic test split, nearer the true shapes, but the real women came out
+        # worse in the one thing of their shape a survey measures beyond the tapes, their weight:
+        # density x volume missed the held-out women's weight by 2.21 kg against 1.80 (a density
+        # fitted on 400 training bodies of each kind; target 2.0 kg, docs/results.md).  Men's took
+        # 520 against 277 ms (refinement then pulls the chest breadth the map leaves ~38 mm).
+        quick = self._quick_body(values, pred.source) if calibrate is None and not refine else None
         first = None  # the shape model's first body (vertices, measured, gauges), for a second start
-        if quick is not None and (refine or quick[3] <= MISS_WARNING_MM):
+        if quick is not None and quick[3] <= MISS_WARNING_MM:
             vertices, measured, t_cal, _ = quick
             gauges, how, start = None, "direct", "vertex regression"
-            second_start = refine  # from the decoded body, where a given value is still missed
+            second_start = False
             timings["regression"] = t_cal - t2  # its body and the first measure; no decode
             t2 = t_cal
         else:
@@ -656,16 +651,13 @@ class Generator:
                 # II men that refinement from the first body left > 5 mm off (nine chest breadths
                 # 7-22 mm wide on large chests, a buttock height 19.5 mm low) all came within 2 mm
                 # from the feedback body.
-                if first is None:  # refined from the regression's body: the other start is the decoded one
-                    other, other_measured, gauges, other_how = self._decode_safely(values)
-                else:
-                    other, other_measured = self._feedback_body(values, pred.source, *first)
-                    gauges, other_how = None, how
+                other, other_measured = self._feedback_body(values, pred.source, *first)
+                gauges = None
                 if with_mass:
                     other_measured[WEIGHT] = self.mass(other, other_measured)
                 other, other_measured = refine_from(other, other_measured)
                 if objective(other_measured, given_targets) < objective(measured, given_targets):
-                    vertices, measured, start, how = other, other_measured, "shape model", other_how
+                    vertices, measured = other, other_measured
             margin = {k: 0.1 if k == WEIGHT else 0.5 for k in keys}  # kg / mm inside the band's edge
             refined = {
                 k: k in rkeys and (source[k] == "input" or abs(measured[k] - pred.values[k]) >= slack[k] - margin[k])

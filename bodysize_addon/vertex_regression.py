@@ -13,7 +13,8 @@ decoded body 4.8 mm) and 3.4 mm (408 men, most of it the chest breadth no body
 of ours has; 5.1 mm), docs/results.md.  :meth:`.generate.Generator.generate`
 without refinement starts from it and moves it onto the targets along the span
 fields (:mod:`.calibration`), falling back to the decoded body where that does
-not get every given value within 2 mm; women's refinement starts from it too.
+not get every given value within 2 mm.  Refinement starts from the decoded
+body (:meth:`.generate.Generator.generate` says why).
 
 Stored in the shape model file under the prefix ``vr_``: ``vr_mean``,
 ``vr_sd`` (26,) mm, ``vr_offset`` (13380 * 3,) float32 metres (the body at the

@@ -121,8 +121,8 @@ def evaluate_sex(sex: str, quick: bool, progress) -> dict:
     # "block, no refinement" is the paper's row (one decode of the regression's code, like the
     # baselines); "+ feedback" adds the measurement feedback to it (the no-refinement default until
     # 2026-12-18, which now grows from the vertex regression's body).  "refined (default)" starts
-    # from the vertex regression's body for women, from the decoded one for men
-    # (generate.REFINE_FROM_REGRESSION); "block, refined" from the decoded body alone (no second start).
+    # from the decoded body and refines the feedback body too where a given value is still missed;
+    # "block, refined" from the decoded body alone (no second start).
     methods = {
         "refined (default)": [],
         "block, refined (from the decoded body)": [],

@@ -132,7 +132,7 @@ def test_a_model_without_a_regression_decodes_as_before():
 
 
 def test_refined_bodies_grow_from_the_decoded_body_and_unrefined_ones_from_the_regression():
-    """generate.REFINE_FROM_REGRESSION: a held-out person's refined body grows from the decoded
+    """A held-out person's refined body grows from the decoded
     body (the regression's start made real women's volumes weigh worse, docs/results.md), the
     unrefined one from the regression's; both hit every given value a tape can have within 2 mm."""
     from bodysize_addon.generate import Generator, _tapeable_back
